@@ -5,6 +5,8 @@
 //! Modules:
 //! - [`model`]: value types shared by every stage: [`model::TagRead`], [`model::Epc`],
 //!   [`model::Frame`], [`model::Timestamp`].
+//! - [`results`]: what the tasks produce and the publisher sends (identities, trajectories,
+//!   positions, orientations, synced reads, status).
 //! - [`source`]: where reads and frames come from; today [`source::replay`], a recorded or
 //!   simulated session directory on virtual time.
 //! - [`sim`]: the scene simulator.
@@ -13,5 +15,6 @@
 
 pub mod cli;
 pub mod model;
+pub mod results;
 pub mod sim;
 pub mod source;

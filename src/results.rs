@@ -1,0 +1,196 @@
+//! What the task actors produce and the publisher sends (`shared/docs/DESIGN.md`, "Publishing"):
+//! plain Rust values, one type per result kind. The publisher ([`crate::publish`]) turns each
+//! into its fixed-size `#[repr(C)]` payload; nothing here knows about shared memory, and the
+//! task actors know nothing else about publishing.
+//!
+//! Units: time in [`Timestamp`] (UTC ns), positions in metres in the task's world frame, angles
+//! in radians, pixels in the camera image (origin top left, x right, y down).
+
+use serde::Serialize;
+
+use crate::model::{Epc, TagRead, Timestamp};
+
+/// Which task produced a result: its 0-based position in the config's task list.
+pub type TaskId = u16;
+
+/// An axis-aligned box in the image, pixels.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize)]
+pub struct PixelBox {
+    /// Left edge.
+    pub x: f32,
+    /// Top edge.
+    pub y: f32,
+    /// Width.
+    pub w: f32,
+    /// Height.
+    pub h: f32,
+}
+
+/// One read as the sync actor placed it on the host timeline (the pass-through `reads` task).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct SyncedRead {
+    /// The task that published it.
+    pub task: TaskId,
+    /// The read as the reader reported it.
+    pub read: TagRead,
+    /// The read's time on the host timeline: the reader's FirstSeenTimestampUTC minus the
+    /// estimated reader-minus-host offset (or the arrival time when the reader gave none).
+    pub utc_ns: Timestamp,
+}
+
+/// Which EPC a camera object carries, and whether it is inside the region of interest
+/// (RF-Focus, thesis ch. 3).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Identity {
+    /// The task that published it.
+    pub task: TaskId,
+    /// The frame time the decision refers to.
+    pub utc_ns: Timestamp,
+    /// The tag.
+    pub epc: Epc,
+    /// Inside the region of interest (the trajectory's average score passed δ_ROI, Eq. 3.41).
+    pub in_roi: bool,
+    /// The matching score behind the decision, 0..1 (Eq. 3.38/3.41).
+    pub score: f64,
+    /// The object's box in that frame.
+    pub bbox: PixelBox,
+}
+
+/// One point of an object's trajectory.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct TrajectoryPoint {
+    /// The frame's time.
+    pub utc_ns: Timestamp,
+    /// The object's position in the world frame, metres.
+    pub position_m: [f64; 3],
+    /// The object's box in that frame.
+    pub bbox: PixelBox,
+}
+
+/// The track of the object carrying `epc` over the last frames (RF-Focus, Eq. 3.40).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Trajectory {
+    /// The task that published it.
+    pub task: TaskId,
+    /// The newest point's time.
+    pub utc_ns: Timestamp,
+    /// The tag.
+    pub epc: Epc,
+    /// Oldest first.
+    pub points: Vec<TrajectoryPoint>,
+}
+
+/// Where a stationary tag is (RF-MVO, thesis ch. 4).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Position {
+    /// The task that published it.
+    pub task: TaskId,
+    /// When the estimate was made.
+    pub utc_ns: Timestamp,
+    /// The tag.
+    pub epc: Epc,
+    /// Position in the world frame, metres.
+    pub position_m: [f64; 3],
+    /// Horizontal dilution of precision of the estimate (Sec. 4.5).
+    pub hdop: f64,
+}
+
+/// Which way an object carrying a two-tag array faces (RF-Orien3D, thesis ch. 5).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Orientation {
+    /// The task that published it.
+    pub task: TaskId,
+    /// When the estimate was made.
+    pub utc_ns: Timestamp,
+    /// The array's first tag.
+    pub epc_a: Epc,
+    /// The array's second tag.
+    pub epc_b: Epc,
+    /// Azimuth, radians.
+    pub azimuth_rad: f64,
+    /// Elevation, radians.
+    pub elevation_rad: f64,
+    /// Confidence of the estimate, 0..1.
+    pub confidence: f64,
+}
+
+/// Any one result, as a task actor hands it to the publisher.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+pub enum TaskResult {
+    /// From the `reads` task.
+    Read(SyncedRead),
+    /// From `focus`.
+    Identity(Identity),
+    /// From `focus`.
+    Trajectory(Trajectory),
+    /// From `mvo`.
+    Position(Position),
+    /// From `orien3d`.
+    Orientation(Orientation),
+}
+
+/// How a task is doing.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum TaskState {
+    /// Started, nothing received yet.
+    #[default]
+    Starting,
+    /// Receiving samples and producing results.
+    Running,
+    /// Waiting for an input that is down (the camera, the reader).
+    Waiting,
+    /// Failed; being restarted.
+    Restarting,
+    /// Gone for good (too many restarts, or stopped).
+    Stopped,
+}
+
+/// The health of one task, as the status service reports it.
+#[derive(Debug, Clone, PartialEq, Serialize, Default)]
+pub struct TaskHealth {
+    /// The task's id.
+    pub task: TaskId,
+    /// Its kind (`reads`, `focus`, `mvo`, `orien3d`).
+    pub kind: String,
+    /// Its state.
+    pub state: TaskState,
+    /// Samples received from the sync actor.
+    pub samples: u64,
+    /// Samples dropped because the task lagged (its inbox was full).
+    pub lag_drops: u64,
+    /// Results published.
+    pub results: u64,
+    /// Times the task was restarted.
+    pub restarts: u64,
+}
+
+/// The daemon's status (the `status` service), published about once a second.
+#[derive(Debug, Clone, PartialEq, Serialize, Default)]
+pub struct Status {
+    /// When the status was taken (host clock).
+    pub utc_ns: Timestamp,
+    /// Since the daemon started, ns.
+    pub uptime_ns: i64,
+    /// Reads per second per antenna port over the last interval; index 0 is port 1.
+    pub reads_per_s: Vec<f64>,
+    /// Frames per second over the last interval.
+    pub frames_per_s: f64,
+    /// The estimated reader-clock minus host-clock offset, ns; `None` before the first read.
+    pub clock_offset_ns: Option<i64>,
+    /// The reader session is up.
+    pub reader_connected: bool,
+    /// The camera is delivering frames.
+    pub camera_up: bool,
+    /// Reads dropped at the source or the sync inbox (it was full).
+    pub reads_dropped: u64,
+    /// Frames dropped: the camera's sequence gaps and a full sync inbox.
+    pub frames_dropped: u64,
+    /// Reads that arrived after the frame they belonged to was released.
+    pub late_reads: u64,
+    /// Source restarts (reader reconnects, camera reopens).
+    pub source_restarts: u64,
+    /// Per task.
+    pub tasks: Vec<TaskHealth>,
+}
