@@ -3,6 +3,7 @@
 //! in the [`llrp`] crate; this crate holds everything above it.
 //!
 //! Modules:
+//! - [`daemon`]: the actor graph: sources, sync, tasks, publisher, counters.
 //! - [`model`]: value types shared by every stage: [`model::TagRead`], [`model::Epc`],
 //!   [`model::Frame`], [`model::Timestamp`].
 //! - [`results`]: what the tasks produce and the publisher sends (identities, trajectories,
@@ -14,6 +15,7 @@
 //!   `replay`): their arguments and implementations. `src/main.rs` only parses and dispatches.
 
 pub mod cli;
+pub mod daemon;
 pub mod model;
 pub mod results;
 pub mod sim;
