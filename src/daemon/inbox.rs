@@ -91,24 +91,25 @@ impl<T> Inbox<T> {
             .unwrap_or_else(std::sync::PoisonError::into_inner)
     }
 
-    /// Appends `item`; when the queue is full, first drops the oldest item. Returns how many
-    /// items were dropped (0 or 1), or `Err` with the item when the queue is closed.
+    /// Appends `item`; when the queue is full, first takes out the oldest item, which is
+    /// returned (so the caller can count what kind of item was lost).
     ///
     /// # Errors
-    /// [`Closed`] when the queue was closed.
-    pub fn push_drop_oldest(&self, item: T) -> Result<u64, Closed<T>> {
+    /// [`Closed`] with the item when the queue was closed.
+    pub fn push_drop_oldest(&self, item: T) -> Result<Option<T>, Closed<T>> {
         let mut s = self.lock();
         if s.closed {
             return Err(Closed(item));
         }
-        let mut dropped = 0;
-        if s.items.len() >= self.shared.capacity {
-            s.items.pop_front();
-            dropped = 1;
-        }
+        let dropped = if s.items.len() >= self.shared.capacity {
+            s.items.pop_front()
+        } else {
+            None
+        };
         s.items.push_back(item);
         drop(s);
         self.shared.not_empty.notify_one();
+        // The dropped item is dropped here, outside the lock.
         Ok(dropped)
     }
 
@@ -210,11 +211,11 @@ mod tests {
     #[test]
     fn drop_oldest_keeps_the_newest() {
         let q = Inbox::new(3);
-        let mut dropped = 0;
+        let mut dropped = Vec::new();
         for i in 0..5 {
-            dropped += q.push_drop_oldest(i).unwrap();
+            dropped.extend(q.push_drop_oldest(i).unwrap());
         }
-        assert_eq!(dropped, 2);
+        assert_eq!(dropped, vec![0, 1]);
         let got: Vec<i32> = std::iter::from_fn(|| match q.recv_timeout(Duration::ZERO) {
             Recv::Item(i) => Some(i),
             _ => None,

@@ -2,6 +2,16 @@
 //! sync → task actors → publisher, over bounded [`inbox::Inbox`]es with a stated policy per
 //! edge, one stop signal, and a counter for every drop, late sample and restart
 //! ([`counters`]).
+//!
+//! - [`inbox`]: the bounded queue (drop-oldest for live sources, lossless for replay).
+//! - [`graph`]: the sync actor and the task threads, wired; [`graph::Graph`].
+//! - [`source`]: replay and live reader feeding the graph.
+//! - [`task`]: the [`task::Task`] trait, the restart-on-panic loop, the `reads` task.
+//! - [`status`]: the status service's content from the counters.
 
 pub mod counters;
+pub mod graph;
 pub mod inbox;
+pub mod source;
+pub mod status;
+pub mod task;
