@@ -10,8 +10,9 @@
 //! - [`status`]: the status service's content from the counters.
 
 pub mod counters;
-pub mod graph;
+// WIP pub mod graph;
 pub mod inbox;
-pub mod source;
+// WIP pub mod source;
 pub mod status;
-pub mod task;
+// WIP pub mod task;
+pub mod notify;

@@ -611,6 +611,62 @@ pub struct Reflector {
     pub phi: f64,
 }
 
+/// A flat rectangular reflector (a wall, a floor, a desk top): by the image method its
+/// contribution to thesis Eq. 3.1 is one [`Reflector`] at the *specular point* of each
+/// antenna–tag pair ([`specular_point`]), the point where the path `A → wall → T` obeys the
+/// law of reflection. Its length `|A−S| + |S−T|` equals the distance from the antenna's mirror
+/// image to the tag, and the reflector path's `μ_W·g_A/d` spreading (Sec. 3.2.2) is exactly
+/// that of an image source, so a wall needs no channel code of its own.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PlanarReflector {
+    /// Centre of the rectangle, m.
+    pub center: Point3<f64>,
+    /// Unit normal of the reflecting side.
+    pub normal: Unit<Vector3<f64>>,
+    /// Unit in-plane axes of the rectangle (orthogonal to `normal` and to each other).
+    pub axes: [Unit<Vector3<f64>>; 2],
+    /// Half extents along `axes`, m.
+    pub half_size_m: [f64; 2],
+    /// `μ_W` in [0, 1].
+    pub mu: f64,
+    /// `φ_W`, rad.
+    pub phi: f64,
+}
+
+/// Closer than this to a wall's plane (m), a tag is taken to be *mounted* on it: its reflection
+/// is not added. A dipole a few millimetres from a surface is in that surface's near field
+/// (λ/2π ≈ 5 cm at 920 MHz), where the far-field image method does not hold; the effect of the
+/// mounting surface is part of the tag's (unmodelled) detuning, as for the tags on the cart
+/// scene's boards (Sec. 4.7.1).
+pub const WALL_NEAR_FIELD_M: f64 = 0.05;
+
+/// The specular point on `wall` of the path from `a` to `t` (image method): `None` when either
+/// end is not in front of the reflecting side, the tag is within [`WALL_NEAR_FIELD_M`] of the
+/// plane, or the point falls outside the rectangle (the wall is too small to reflect that
+/// pair). With `d_a`, `d_t` the two ends' heights above the plane and `a'` the mirror image of
+/// `a`, the point is `a' + (t − a')·d_a/(d_a + d_t)`.
+pub fn specular_point(
+    a: &Point3<f64>,
+    t: &Point3<f64>,
+    wall: &PlanarReflector,
+) -> Option<Point3<f64>> {
+    let n = wall.normal.into_inner();
+    let d_a = (a - wall.center).dot(&n);
+    let d_t = (t - wall.center).dot(&n);
+    if !(d_a > 0.0 && d_t >= WALL_NEAR_FIELD_M) {
+        return None;
+    }
+    let mirror = a - 2.0 * d_a * n;
+    let p = mirror + (t - mirror) * (d_a / (d_a + d_t));
+    let local = p - wall.center;
+    let inside = wall
+        .axes
+        .iter()
+        .zip(wall.half_size_m)
+        .all(|(axis, half)| local.dot(axis).abs() <= half);
+    (inside && p.coords.iter().all(|c| c.is_finite())).then_some(p)
+}
+
 /// A box that signals pass *through* (NLOS, thesis Sec. 3.2.3): every path segment that
 /// crosses it (or starts or ends inside it) is multiplied by `μ_WX e^{jφ_WX}` (Eq. 3.8; a
 /// round trip through it therefore by `μ_WX² e^{2jφ_WX}`).
@@ -1525,6 +1581,70 @@ pub fn embedded_element_gain(
 
 #[cfg(test)]
 mod tests {
+
+    fn floor(half: f64) -> PlanarReflector {
+        PlanarReflector {
+            center: Point3::origin(),
+            normal: Vector3::z_axis(),
+            axes: [Vector3::x_axis(), Vector3::y_axis()],
+            half_size_m: [half, half],
+            mu: 0.45,
+            phi: 2.1,
+        }
+    }
+
+    #[test]
+    fn specular_point_by_hand() {
+        // A at (0,0,1), T at (2,0,1) over the floor z = 0: the bounce is midway, (1,0,0), and
+        // the path is 2·√2, the distance from A's image (0,0,-1) to T.
+        let a = Point3::new(0.0, 0.0, 1.0);
+        let t = Point3::new(2.0, 0.0, 1.0);
+        let p = specular_point(&a, &t, &floor(5.0)).unwrap();
+        assert!((p - Point3::new(1.0, 0.0, 0.0)).norm() < 1e-12);
+        let len = (a - p).norm() + (p - t).norm();
+        assert!((len - 8f64.sqrt()).abs() < 1e-12);
+        // Unequal heights: A at 3 m, T at 1 m, 4 m apart: the bounce is 3 m from A's foot.
+        let a = Point3::new(0.0, 0.0, 3.0);
+        let t = Point3::new(4.0, 0.0, 1.0);
+        let p = specular_point(&a, &t, &floor(5.0)).unwrap();
+        assert!((p - Point3::new(3.0, 0.0, 0.0)).norm() < 1e-12);
+        // Angle of incidence equals angle of reflection.
+        let (ia, it) = ((a - p).normalize(), (t - p).normalize());
+        assert!((ia.z - it.z).abs() < 1e-12 && (ia.x + it.x).abs() < 1e-12);
+    }
+
+    #[test]
+    fn no_specular_point_behind_off_or_on_the_wall() {
+        let a = Point3::new(0.0, 0.0, 1.0);
+        // Behind the reflecting side.
+        assert_eq!(
+            specular_point(&a, &Point3::new(2.0, 0.0, -1.0), &floor(5.0)),
+            None
+        );
+        // The bounce at x = 1 is off a 0.5 m half-width rectangle.
+        assert_eq!(
+            specular_point(&a, &Point3::new(2.0, 0.0, 1.0), &floor(0.5)),
+            None
+        );
+        // A tag mounted on the wall (2 mm off it).
+        assert_eq!(
+            specular_point(&a, &Point3::new(2.0, 0.0, 0.002), &floor(5.0)),
+            None
+        );
+    }
+
+    #[test]
+    fn a_wall_through_its_specular_point_gives_the_image_source_path() {
+        // The reflector term at the specular point: phase k·|A'−T| + φ_W, amplitude μ/|A'−T|
+        // (isotropic antenna and tag factors aside), computed here from the image directly.
+        let a = Point3::new(0.0, 0.0, 1.2);
+        let t = Point3::new(0.7, 0.3, 0.4);
+        let w = floor(5.0);
+        let s = specular_point(&a, &t, &w).unwrap();
+        let image = Point3::new(a.x, a.y, -a.z);
+        let d_image = (image - t).norm();
+        assert!(((a - s).norm() + (s - t).norm() - d_image).abs() < 1e-12);
+    }
     use super::*;
     use proptest::prelude::*;
     use rand::{Rng, SeedableRng};

@@ -15,7 +15,9 @@ use rand_chacha::ChaCha8Rng;
 
 use llrp::emulator::{FieldContext, FieldRead, TagField};
 
-use super::channel::{self, Antenna, Obstacle, ReaderMode, Reflector, ReportModel, Tag};
+use super::channel::{
+    self, Antenna, Obstacle, PlanarReflector, ReaderMode, Reflector, ReportModel, Tag,
+};
 use super::schedule::{HopPlan, ReaderConfig, Scheduler, SearchMode, Session};
 
 /// One tag as the RF side sees it at an instant.
@@ -43,8 +45,32 @@ pub struct RfSnapshot {
     pub tags: Vec<RfTag>,
     /// Point reflectors (thesis Eq. 3.1's W_i).
     pub reflectors: Vec<Reflector>,
+    /// Flat reflectors (walls, floors): each adds a reflector at its specular point per
+    /// antenna–tag pair ([`channel::specular_point`]).
+    pub walls: Vec<PlanarReflector>,
     /// NLOS obstacles (thesis Eq. 3.8).
     pub obstacles: Vec<Obstacle>,
+}
+
+/// The point reflectors of one antenna–tag pair: the snapshot's own plus each wall's specular
+/// point for this pair (image method).
+fn reflectors_for<'a>(
+    snap: &'a RfSnapshot,
+    antenna: &Antenna,
+    tag: &Tag,
+) -> std::borrow::Cow<'a, [Reflector]> {
+    if snap.walls.is_empty() {
+        return std::borrow::Cow::Borrowed(&snap.reflectors);
+    }
+    let mut all = snap.reflectors.clone();
+    all.extend(snap.walls.iter().filter_map(|w| {
+        channel::specular_point(&antenna.position, &tag.position, w).map(|position| Reflector {
+            position,
+            mu: w.mu,
+            phi: w.phi,
+        })
+    }));
+    std::borrow::Cow::Owned(all)
 }
 
 /// Where everything is at time `t_s` (seconds since the session start).
@@ -178,12 +204,13 @@ fn budget(
 ) -> Option<Result<channel::LinkBudget, channel::ChannelError>> {
     let t = snap.tags.get(tag).filter(|t| t.present)?;
     let a = snap.antennas.get(&antenna)?;
+    let reflectors = reflectors_for(snap, a, &t.tag);
     let b = channel::link_budget(
         f_hz,
         reader.tx_power_dbm,
         a,
         &t.tag,
-        &snap.reflectors,
+        &reflectors,
         &snap.obstacles,
         reader.sensitivity_dbm,
     );
@@ -403,6 +430,42 @@ mod coupling_tests {
         assert!(
             (paired.rssi_dbm - alone.rssi_dbm).abs() > 0.1,
             "coupling has an effect"
+        );
+    }
+
+    #[test]
+    fn a_wall_acts_as_a_reflector_at_its_specular_point() {
+        // The wall x = 0.5 facing -x, 2 m square; antenna 1 m above tag 0 (at x = -0.02).
+        let wall = PlanarReflector {
+            center: Point3::new(0.5, 0.0, 0.5),
+            normal: Unit::new_normalize(-Vector3::x()),
+            axes: [Vector3::y_axis(), Vector3::z_axis()],
+            half_size_m: [1.0, 1.0],
+            mu: 0.45,
+            phi: 2.1,
+        };
+        let r = SimReader::default();
+        let f = 920.625e6;
+        let bare = snapshot(false);
+        let mut walled = snapshot(false);
+        walled.walls.push(wall);
+        // By hand: A = (0,0,1), T = (-0.02,0,0), heights above the plane 0.5 and 0.52: the
+        // bounce is at z = 1 - 1·0.5/1.02 on the plane x = 0.5.
+        let mut explicit = snapshot(false);
+        explicit.reflectors.push(Reflector {
+            position: Point3::new(0.5, 0.0, 1.0 - 0.5 / 1.02),
+            mu: 0.45,
+            phi: 2.1,
+        });
+        let b_bare = budget(&bare, &r, 0, 1, f).unwrap().unwrap();
+        let b_wall = budget(&walled, &r, 0, 1, f).unwrap().unwrap();
+        let b_explicit = budget(&explicit, &r, 0, 1, f).unwrap().unwrap();
+        assert!((b_wall.rssi_dbm - b_explicit.rssi_dbm).abs() < 1e-9);
+        assert!((b_wall.channel - b_explicit.channel).norm() < 1e-9 * b_wall.channel.norm());
+        assert!(
+            (b_wall.rssi_dbm - b_bare.rssi_dbm).abs() > 0.1
+                || (b_wall.channel.arg() - b_bare.channel.arg()).abs() > 0.01,
+            "the wall changes the channel"
         );
     }
 }

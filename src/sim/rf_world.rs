@@ -5,7 +5,7 @@ use std::collections::BTreeMap;
 
 use nalgebra::{Isometry3, Point3, Translation3, Unit, UnitQuaternion, Vector3};
 
-use super::channel::{self, Antenna, AntennaPort, Obstacle, Reflector, Tag};
+use super::channel::{self, Antenna, AntennaPort, Obstacle, PlanarReflector, Reflector, Tag};
 use super::field::{RfSnapshot, RfTag, RfWorld};
 use super::scene::{Scene, TagKind};
 
@@ -14,6 +14,8 @@ use super::scene::{Scene, TagKind};
 pub struct SceneRf {
     scene: Scene,
     epcs: Vec<Vec<u8>>,
+    /// The walls that reflect (`mu` given); static, so computed once.
+    walls: Vec<PlanarReflector>,
 }
 
 /// Parses an EPC written as hex (validated by the scene; a bad one becomes empty and the tag
@@ -37,8 +39,31 @@ impl SceneRf {
             .iter()
             .map(|t| epc_bytes(&t.epc))
             .collect();
-        Self { scene, epcs }
+        let walls = scene
+            .world
+            .walls
+            .iter()
+            .filter_map(planar_reflector)
+            .collect();
+        Self { scene, epcs, walls }
     }
+}
+
+/// A wall as an RF reflector, when the scene gives it `mu` (and `phi_rad`, default 0).
+fn planar_reflector(w: &super::scene::Wall) -> Option<PlanarReflector> {
+    let mu = w.mu?;
+    let normal = Unit::try_new(Vector3::from(w.normal), 1e-12)?;
+    let up = Vector3::from(w.up);
+    let y = Unit::try_new(up - normal.into_inner() * up.dot(&normal), 1e-12)?;
+    let x = Unit::new_normalize(y.cross(&normal));
+    Some(PlanarReflector {
+        center: Point3::from(w.center_m),
+        normal,
+        axes: [x, y],
+        half_size_m: [w.size_m[0] / 2.0, w.size_m[1] / 2.0],
+        mu,
+        phi: w.phi_rad.unwrap_or(0.0),
+    })
 }
 
 impl RfWorld for SceneRf {
@@ -122,6 +147,7 @@ impl RfWorld for SceneRf {
             antennas,
             tags,
             reflectors,
+            walls: self.walls.clone(),
             obstacles,
         }
     }
