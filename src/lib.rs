@@ -3,6 +3,8 @@
 //! in the [`llrp`] crate; this crate holds everything above it.
 //!
 //! Modules:
+//! - [`config`]: the daemon's TOML configuration, validated into typed settings with errors
+//!   that name the key, file, line and column.
 //! - [`model`]: value types shared by every stage: [`model::TagRead`], [`model::Epc`],
 //!   [`model::Frame`], [`model::Timestamp`].
 //! - [`results`]: what the tasks produce and the publisher sends (identities, trajectories,
@@ -14,6 +16,7 @@
 //!   `replay`): their arguments and implementations. `src/main.rs` only parses and dispatches.
 
 pub mod cli;
+pub mod config;
 pub mod model;
 pub mod results;
 pub mod sim;

@@ -6,7 +6,7 @@ use std::process::ExitCode;
 
 use anyhow::Context;
 use clap::{Parser, Subcommand};
-use tagsight::cli::{decode, emulate, inventory, replay, simulate};
+use tagsight::cli::{check_config, decode, emulate, inventory, replay, simulate};
 use tracing_subscriber::EnvFilter;
 
 /// Fuses an Impinj R420 RFID reader (LLRP) with a camera.
@@ -19,6 +19,8 @@ struct Cli {
 
 #[derive(Debug, Subcommand)]
 enum Command {
+    /// Validate a daemon configuration file and print a summary; exit 78 if it is bad.
+    CheckConfig(check_config::CheckConfigArgs),
     /// Run an emulated Impinj R420 over a field of static tags, until SIGINT/SIGTERM.
     Emulate(emulate::EmulateArgs),
     /// Inventory a reader and print one line per tag read (JSON or CSV) on stdout.
@@ -47,13 +49,15 @@ fn main() -> ExitCode {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("tagsight: error: {e:#}");
-            ExitCode::FAILURE
+            // A configuration error, wherever it is met, exits 78 (EX_CONFIG).
+            ExitCode::from(tagsight::cli::exit_code(&e))
         }
     }
 }
 
 fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
+        Command::CheckConfig(args) => check_config::run(&args)?,
         Command::Decode(args) => decode::run(&args)?,
         Command::Emulate(args) => runtime()?.block_on(emulate::run(args))?,
         Command::Inventory(args) => runtime()?.block_on(inventory::run(args))?,

@@ -1,6 +1,7 @@
 //! The subcommands of the `tagsight` binary: each module holds one command's arguments (clap)
 //! and its implementation, so that `src/main.rs` only parses and dispatches.
 //!
+//! - [`check_config`]: a daemon configuration validated, summarised, nothing started.
 //! - [`emulate`]: an emulated Impinj R420 on a TCP port, until SIGINT/SIGTERM.
 //! - [`inventory`]: one LLRP session against a reader, one output line per tag read.
 //! - [`decode`]: a raw LLRP byte stream or a pcap/pcapng of LLRP traffic, as JSON lines.
@@ -9,6 +10,7 @@
 //!
 //! Data goes to stdout, one record a line; logs and diagnostics go to stderr.
 
+pub mod check_config;
 pub mod decode;
 pub mod emulate;
 pub mod inventory;
@@ -26,6 +28,10 @@ pub enum CliError {
     /// Talking to the reader failed: the client's own message (refused, rejected, timeout...).
     #[error(transparent)]
     Client(#[from] llrp::client::ClientError),
+    /// The daemon configuration cannot be read or is not valid (the message names each key,
+    /// line and column). Exits with [`crate::config::EX_CONFIG`].
+    #[error(transparent)]
+    Config(#[from] crate::config::ConfigError),
     /// The scene file or an override is wrong (the message names the key).
     #[error("{0}")]
     Scene(String),
@@ -87,4 +93,62 @@ pub enum CliError {
     /// A second SIGINT/SIGTERM arrived during the clean stop.
     #[error("interrupted again during the clean stop; exiting at once")]
     Interrupted,
+}
+
+impl CliError {
+    /// The process exit status for this error: [`crate::config::EX_CONFIG`] (78) for a bad
+    /// configuration, 1 for everything else.
+    pub fn exit_code(&self) -> u8 {
+        match self {
+            CliError::Config(_) => crate::config::EX_CONFIG,
+            _ => 1,
+        }
+    }
+}
+
+/// The process exit status for an error that ended a command: 78 (`EX_CONFIG`) when a
+/// configuration error is behind it, wherever it was met (a [`CliError::Config`] or a bare
+/// [`crate::config::ConfigError`], also deep in a context chain), 1 otherwise.
+pub fn exit_code(e: &anyhow::Error) -> u8 {
+    let config = e.chain().any(|c| {
+        c.is::<crate::config::ConfigError>()
+            || c.downcast_ref::<CliError>()
+                .is_some_and(|c| c.exit_code() == crate::config::EX_CONFIG)
+    });
+    if config {
+        crate::config::EX_CONFIG
+    } else {
+        1
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::{ConfigError, EX_CONFIG};
+    use std::path::PathBuf;
+
+    fn config_error() -> ConfigError {
+        ConfigError::Io {
+            file: PathBuf::from("x.toml"),
+            source: std::io::Error::other("gone"),
+        }
+    }
+
+    #[test]
+    fn config_errors_exit_78_wherever_they_are_met() {
+        let direct = anyhow::Error::from(CliError::Config(config_error()));
+        assert_eq!(exit_code(&direct), EX_CONFIG);
+        let bare = anyhow::Error::from(config_error()).context("starting the daemon");
+        assert_eq!(exit_code(&bare), EX_CONFIG);
+        let wrapped = anyhow::Error::from(CliError::Config(config_error())).context("run");
+        assert_eq!(exit_code(&wrapped), EX_CONFIG);
+    }
+
+    #[test]
+    fn other_errors_exit_1() {
+        let e = anyhow::Error::from(CliError::Interrupted);
+        assert_eq!(exit_code(&e), 1);
+        assert_eq!(exit_code(&anyhow::anyhow!("anything")), 1);
+    }
 }

@@ -1,0 +1,47 @@
+//! `tagsight check-config FILE`: loads and validates a daemon configuration
+//! ([`crate::config::Config::load`]) without starting anything: no reader connection, no
+//! camera, no shared memory. On success it prints a short summary on stdout (or, with
+//! `--effective`, the whole configuration with every default written out, as TOML); on a bad
+//! configuration the error names each problem's key, line and column, and the binary exits
+//! with [`crate::config::EX_CONFIG`] (78). The systemd unit runs it as `ExecStartPre`.
+
+use std::io::Write;
+use std::path::PathBuf;
+
+use super::CliError;
+use crate::config::Config;
+
+/// Arguments of `tagsight check-config`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct CheckConfigArgs {
+    /// The configuration file (e.g. /etc/tagsight/tagsight.toml).
+    #[arg(value_name = "FILE")]
+    pub file: PathBuf,
+    /// Print the whole configuration with every default filled in, as TOML, instead of the
+    /// summary.
+    #[arg(long)]
+    pub effective: bool,
+}
+
+/// Validates `args.file` and prints the summary (or the effective configuration).
+///
+/// # Errors
+/// [`CliError::Config`] for a configuration that cannot be read or is not valid;
+/// [`CliError::Output`] when stdout fails.
+pub fn run(args: &CheckConfigArgs) -> Result<(), CliError> {
+    let config = Config::load(&args.file)?;
+    let text = if args.effective {
+        config
+            .to_toml()
+            .map_err(|e| CliError::Output(std::io::Error::other(e)))?
+    } else {
+        format!("{}: ok\n{config}\n", args.file.display())
+    };
+    let mut out = std::io::stdout().lock();
+    match out.write_all(text.as_bytes()).and_then(|()| out.flush()) {
+        Ok(()) => Ok(()),
+        // The reader of our stdout went away (`| head`): nothing more to say.
+        Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => Ok(()),
+        Err(e) => Err(CliError::Output(e)),
+    }
+}

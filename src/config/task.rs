@@ -1,0 +1,979 @@
+//! `[[tasks]]`: the fusion tasks the daemon runs, each with a `kind`, an optional `name`, the
+//! EPCs it looks at (hex prefixes), its antennas (a subset of `reader.antennas`), the
+//! calibration files its kind needs and a kind-specific `params` table, validated per kind
+//! into [`Task`].
+//!
+//! Kinds and the thesis parameters they carry (defaults from the thesis where it gives one):
+//! - `reads`: synced reads passed through; no parameters.
+//! - `focus` (RF-Focus, ch. 3): δ_ROI of Eq. 3.41, N of Eq. 3.40-3.41, δ_P of Eq. 3.39, the
+//!   f(A_1) = f(A_2) constraint of Eq. 3.37, the φ_m search of Eq. 3.38, proposals per frame
+//!   (Sec. 3.4.1) and the tag plane's height (Sec. 3.4.2).
+//! - `mvo` (RF-MVO, ch. 4): L (Sec. 4.3.1), Δα = Δβ and Δγ of the spatial power spectrum
+//!   (Eq. 4.10-4.12), optional bounds on γ (Eq. 4.8-4.9), Δα_opt = Δβ_opt and μ of the DOA
+//!   refinement (Eq. 4.20), and the loop count 𝕃, stopping threshold ξ and damping ρ¹ of
+//!   Algorithm 1 (Eq. 4.22).
+//! - `orien3d` (RF-Orien3D, ch. 5): the two-tag arrays, their spacing, ε²ρ_T^Δ and φ_T
+//!   (Sec. 5.5, Table 5.1), the angle grid of the feature image (Sec. 5.3.2).
+
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+use super::{path_string, schema_problem, Check};
+use crate::model::Epc;
+use crate::results::TaskId;
+
+/// Most tasks one configuration may hold.
+pub const MAX_TASKS: usize = 64;
+/// Longest task name, characters.
+pub const MAX_NAME_LEN: usize = 64;
+
+/// What a task does.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum TaskKind {
+    /// Synced reads, passed through to the publisher.
+    Reads,
+    /// RF-Focus (thesis ch. 3): which camera object carries which EPC, inside the ROI or not.
+    Focus,
+    /// RF-MVO (thesis ch. 4): 3-D positions of stationary tags from a moving antenna + camera.
+    Mvo,
+    /// RF-Orien3D (thesis ch. 5): orientation of objects labelled with two-tag arrays.
+    Orien3d,
+}
+
+impl TaskKind {
+    /// The name as written in the file.
+    pub fn name(self) -> &'static str {
+        match self {
+            TaskKind::Reads => "reads",
+            TaskKind::Focus => "focus",
+            TaskKind::Mvo => "mvo",
+            TaskKind::Orien3d => "orien3d",
+        }
+    }
+
+    /// Whether the kind needs the `[camera]`.
+    pub fn needs_camera(self) -> bool {
+        matches!(self, TaskKind::Focus | TaskKind::Mvo)
+    }
+
+    /// The calibration files the kind takes: key, whether required, what it holds.
+    fn calibration(self) -> &'static [(&'static str, bool, &'static str)] {
+        const CAMERA: &str = "camera intrinsics: camera matrix and distortion (Sec. 3.4.2)";
+        match self {
+            TaskKind::Reads => &[],
+            TaskKind::Focus => &[
+                ("camera", true, CAMERA),
+                (
+                    "belt_plane",
+                    true,
+                    "the camera's pose relative to the plane the objects move in (Sec. 3.4.2)",
+                ),
+                (
+                    "antennas",
+                    true,
+                    "antenna positions in the belt frame (Eq. 3.36)",
+                ),
+                (
+                    "phase_offsets",
+                    true,
+                    "hardware phase offset per antenna port and frequency (Sec. 3.3)",
+                ),
+            ],
+            TaskKind::Mvo => &[
+                ("camera", true, CAMERA),
+                (
+                    "antennas",
+                    true,
+                    "antenna displacements from the camera and the reference antenna (Eq. 4.23)",
+                ),
+                (
+                    "phase_offsets",
+                    false,
+                    "hardware phase offset per antenna port and frequency (Sec. 3.3)",
+                ),
+            ],
+            TaskKind::Orien3d => &[(
+                "orientation_model",
+                false,
+                "the fine-tuned orientation CNN (Sec. 5.3.2); absent: the multipath-free \
+                 orientation spectrum (Sec. 5.3.1)",
+            )],
+        }
+    }
+}
+
+/// One `[[tasks]]` entry as written.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TaskFile {
+    /// `kind`: `"reads"`, `"focus"`, `"mvo"` or `"orien3d"`. Required.
+    pub kind: TaskKind,
+    /// `name`: unique among the tasks, letters, digits, `-` and `_`, 1..=64 characters
+    /// (default: the kind's name).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub name: Option<String>,
+    /// `epcs`: hex EPC prefixes the task looks at (`["E280", "3008"]`), up to 124 digits each;
+    /// empty or absent: every EPC.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub epcs: Vec<String>,
+    /// `antennas`: the antenna ports the task uses, each in `reader.antennas` (absent: all of
+    /// them). A `focus` task uses exactly two.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub antennas: Vec<u16>,
+    /// `calibration`: files the kind needs, paths relative to the config file's directory.
+    #[serde(default, skip_serializing_if = "CalibrationFile::is_empty")]
+    pub calibration: CalibrationFile,
+    /// `params`: the kind's parameters ([`FocusParams`], [`MvoParams`], [`Orien3dParams`];
+    /// `reads` takes none). Unknown keys are errors.
+    #[serde(default, skip_serializing_if = "toml::Table::is_empty")]
+    pub params: toml::Table,
+}
+
+/// `tasks[i].calibration` as written: paths, relative to the config file's directory. Which
+/// are required depends on the kind; a file the kind does not use is an error.
+#[derive(Debug, Clone, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CalibrationFile {
+    /// `camera`: camera intrinsics (focus, mvo: required).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub camera: Option<PathBuf>,
+    /// `belt_plane`: camera pose relative to the belt plane (focus: required).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub belt_plane: Option<PathBuf>,
+    /// `antennas`: antenna positions (focus, mvo: required).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub antennas: Option<PathBuf>,
+    /// `phase_offsets`: hardware phase offsets (focus: required; mvo: optional).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub phase_offsets: Option<PathBuf>,
+    /// `orientation_model`: the orientation CNN (orien3d: optional).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub orientation_model: Option<PathBuf>,
+}
+
+impl CalibrationFile {
+    /// No path given.
+    pub fn is_empty(&self) -> bool {
+        self.entries().iter().all(|(_, p)| p.is_none())
+    }
+
+    fn entries(&self) -> [(&'static str, Option<&PathBuf>); 5] {
+        [
+            ("camera", self.camera.as_ref()),
+            ("belt_plane", self.belt_plane.as_ref()),
+            ("antennas", self.antennas.as_ref()),
+            ("phase_offsets", self.phase_offsets.as_ref()),
+            ("orientation_model", self.orientation_model.as_ref()),
+        ]
+    }
+}
+
+/// `params` of a `focus` task (RF-Focus, thesis ch. 3).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct FocusParams {
+    /// `delta_roi`: δ_ROI of Eq. 3.41, the average matching score above which a tag is inside
+    /// the ROI, 0..=1 (default 0.8: assumed; the thesis picks it from its ROC curves, Fig. 3.18).
+    pub delta_roi: f64,
+    /// `samples_n`: N of Eq. 3.40-3.41, fusion samples per decision, 3..=10000 (default 30;
+    /// Sec. 3.5.4 compares 10, 30 and 50).
+    pub samples_n: u32,
+    /// `top_k`: object proposals kept per frame, highest objectness first (Sec. 3.4.1),
+    /// 1..=1000 (default 50: Sec. 3.5.4 worked with 50 proposals for 5 tags).
+    pub top_k: u32,
+    /// `object_height_m`: height of the tag plane above the belt plane, metres: proposal
+    /// centroids are back-projected onto it (Sec. 3.4.2), 0..=5 (default 0).
+    pub object_height_m: f64,
+    /// `reach_bound_m`: δ_P of Eq. 3.39, the largest centroid move between successive fusion
+    /// samples, metres, > 0 and <= 10 (default 0.08: λ/4, the thesis' value).
+    pub reach_bound_m: f64,
+    /// `same_channel`: pair the two antennas' reads only on the same frequency, the
+    /// f(A_1) = f(A_2) constraint of Eq. 3.37 (default true).
+    pub same_channel: bool,
+    /// `multipath_step_deg`: step of the search for the multipath phase φ_m over (-π, π] in
+    /// Eq. 3.38, degrees, > 0 and <= 90 (default 1: assumed).
+    pub multipath_step_deg: f64,
+}
+
+impl Default for FocusParams {
+    fn default() -> Self {
+        Self {
+            delta_roi: 0.8,
+            samples_n: 30,
+            top_k: 50,
+            object_height_m: 0.0,
+            reach_bound_m: 0.08,
+            same_channel: true,
+            multipath_step_deg: 1.0,
+        }
+    }
+}
+
+/// `params` of an `mvo` task (RF-MVO, thesis ch. 4; defaults from Sec. 4.7.1 and Algorithm 1).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct MvoParams {
+    /// `array_len`: L, antenna positions per virtual antenna array (Sec. 4.3.1), 2..=10000
+    /// (default 60).
+    pub array_len: u32,
+    /// `doa_step_deg`: Δα = Δβ, the coarse azimuth/elevation step of the spatial power spectrum
+    /// (Eq. 4.10-4.12), degrees, > 0 and <= 45 (default 5).
+    pub doa_step_deg: f64,
+    /// `scale_step`: Δγ, the scale-factor step (Eq. 4.12), > 0 and <= 10 (default 0.1).
+    pub scale_step: f64,
+    /// `scale_min`: lower bound on γ, intersected with Eq. 4.8's γ_min (absent: Eq. 4.8 alone).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub scale_min: Option<f64>,
+    /// `scale_max`: upper bound on γ, intersected with Eq. 4.9's γ_max (absent: Eq. 4.9 alone).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub scale_max: Option<f64>,
+    /// `refine_step_deg`: Δα_opt = Δβ_opt, the DOA refinement step (Eq. 4.20), degrees,
+    /// > 0 and <= doa_step_deg (default 1).
+    pub refine_step_deg: f64,
+    /// `refine_window_deg`: μ, the half-width of the refinement window (Eq. 4.20), degrees,
+    /// refine_step_deg..=90 (default 20).
+    pub refine_window_deg: f64,
+    /// `max_iterations`: 𝕃, the loop count of Algorithm 1, 1..=1000 (default 30).
+    pub max_iterations: u32,
+    /// `stop_threshold_m`: ξ, Algorithm 1's stopping threshold on the distance error of
+    /// Eq. 4.22, metres, > 0 and <= 1 (default 1e-6).
+    pub stop_threshold_m: f64,
+    /// `initial_damping`: ρ¹, Algorithm 1's initial Levenberg-Marquardt damping, > 0 and
+    /// <= 1e6 (default 0.01).
+    pub initial_damping: f64,
+}
+
+impl Default for MvoParams {
+    fn default() -> Self {
+        Self {
+            array_len: 60,
+            doa_step_deg: 5.0,
+            scale_step: 0.1,
+            scale_min: None,
+            scale_max: None,
+            refine_step_deg: 1.0,
+            refine_window_deg: 20.0,
+            max_iterations: 30,
+            stop_threshold_m: 1e-6,
+            initial_damping: 0.01,
+        }
+    }
+}
+
+/// `params` of an `orien3d` task as written.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Orien3dParamsFile {
+    /// `arrays`: the two-tag arrays, each a pair of full EPCs in hex
+    /// (`[["E2801170...01", "E2801170...02"]]`), the first tag first (the array's x axis runs
+    /// from it to the second, Sec. 5.3.1). Required, at least one.
+    pub arrays: Vec<[String; 2]>,
+    /// `tag_spacing_m`: D, the distance between the two tags, metres, 0.01..=0.2 (default
+    /// 0.04, Sec. 5.7; Table 5.1 covers 0.03..0.08).
+    pub tag_spacing_m: f64,
+    /// `modulation_factor`: ε²ρ_T^Δ, the scaled modulation factor at that spacing (Sec. 5.5,
+    /// Table 5.1), > 0 and <= 100 (default 1.027, measured at 4 cm, Sec. 5.7).
+    pub modulation_factor: f64,
+    /// `tag_phase_shift_rad`: φ_T, the tag's phase shift (Sec. 5.5), 0..=2π (default π).
+    pub tag_phase_shift_rad: f64,
+    /// `angle_step_deg`: the azimuth/elevation grid step of the orientation spectrum and CNN
+    /// feature image (Sec. 5.3.2), degrees, > 0 and <= 45 (default 4: 0..180 by 4 and 0..90 by
+    /// 4, a 46 x 23 image).
+    pub angle_step_deg: f64,
+    /// `window_s`: reads of one array combined into one fingerprint, seconds, > 0 and <= 60
+    /// (default 1: assumed).
+    pub window_s: f64,
+}
+
+impl Default for Orien3dParamsFile {
+    fn default() -> Self {
+        Self {
+            arrays: Vec::new(),
+            tag_spacing_m: 0.04,
+            modulation_factor: 1.027,
+            tag_phase_shift_rad: std::f64::consts::PI,
+            angle_step_deg: 4.0,
+            window_s: 1.0,
+        }
+    }
+}
+
+/// `params` of an `orien3d` task, validated (see [`Orien3dParamsFile`] for each field).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Orien3dParams {
+    /// The two-tag arrays, first tag first.
+    pub arrays: Vec<[Epc; 2]>,
+    /// D, metres.
+    pub tag_spacing_m: f64,
+    /// ε²ρ_T^Δ.
+    pub modulation_factor: f64,
+    /// φ_T, radians.
+    pub tag_phase_shift_rad: f64,
+    /// Grid step, degrees.
+    pub angle_step_deg: f64,
+    /// Fingerprint window, seconds.
+    pub window_s: f64,
+}
+
+/// A hex EPC prefix, lower case: selects every EPC whose hex starts with it.
+#[derive(Debug, Clone, PartialEq, Eq, PartialOrd, Ord, Hash)]
+pub struct EpcPrefix(String);
+
+impl EpcPrefix {
+    /// Parses hex digits (either case), 1..=124 of them.
+    ///
+    /// # Errors
+    /// What is wrong with it.
+    pub fn parse(s: &str) -> Result<Self, String> {
+        let t = s.trim();
+        if t.is_empty() || t.len() > 2 * llrp::tagread::MAX_EPC_BYTES {
+            return Err(format!(
+                "{s:?} must be 1..={} hex digits",
+                2 * llrp::tagread::MAX_EPC_BYTES
+            ));
+        }
+        if let Some(c) = t.chars().find(|c| !c.is_ascii_hexdigit()) {
+            return Err(format!("{s:?} is not hex: {c:?}"));
+        }
+        Ok(Self(t.to_ascii_lowercase()))
+    }
+
+    /// Whether `epc` starts with this prefix.
+    pub fn matches(&self, epc: &Epc) -> bool {
+        epc.to_hex().starts_with(&self.0)
+    }
+
+    /// The prefix, lower-case hex.
+    pub fn as_str(&self) -> &str {
+        &self.0
+    }
+}
+
+impl std::fmt::Display for EpcPrefix {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+/// A `focus` task's calibration files (resolved paths).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct FocusCalibration {
+    /// Camera intrinsics.
+    pub camera: PathBuf,
+    /// Camera pose relative to the belt plane.
+    pub belt_plane: PathBuf,
+    /// Antenna positions.
+    pub antennas: PathBuf,
+    /// Hardware phase offsets.
+    pub phase_offsets: PathBuf,
+}
+
+/// An `mvo` task's calibration files (resolved paths).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct MvoCalibration {
+    /// Camera intrinsics.
+    pub camera: PathBuf,
+    /// Antenna displacements.
+    pub antennas: PathBuf,
+    /// Hardware phase offsets, if measured.
+    pub phase_offsets: Option<PathBuf>,
+}
+
+/// An `orien3d` task's calibration files (resolved paths).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Orien3dCalibration {
+    /// The fine-tuned CNN, if any.
+    pub orientation_model: Option<PathBuf>,
+}
+
+/// What a task is, with its kind's parameters and calibration.
+#[derive(Debug, Clone, PartialEq)]
+pub enum TaskSpec {
+    /// Synced reads passed through.
+    Reads,
+    /// RF-Focus.
+    Focus {
+        /// Parameters.
+        params: FocusParams,
+        /// Calibration files.
+        calibration: FocusCalibration,
+    },
+    /// RF-MVO.
+    Mvo {
+        /// Parameters.
+        params: MvoParams,
+        /// Calibration files.
+        calibration: MvoCalibration,
+    },
+    /// RF-Orien3D.
+    Orien3d {
+        /// Parameters.
+        params: Orien3dParams,
+        /// Calibration files.
+        calibration: Orien3dCalibration,
+    },
+}
+
+/// One validated task.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Task {
+    /// Its position in the task list: the id its results carry.
+    pub id: TaskId,
+    /// Its unique name.
+    pub name: String,
+    /// EPC prefixes it looks at; empty: every EPC.
+    pub epcs: Vec<EpcPrefix>,
+    /// Antenna ports it uses (resolved: `reader.antennas` when the file gives none).
+    pub antennas: Vec<u16>,
+    /// Kind, parameters, calibration.
+    pub spec: TaskSpec,
+}
+
+impl Task {
+    /// Its kind.
+    pub fn kind(&self) -> TaskKind {
+        match self.spec {
+            TaskSpec::Reads => TaskKind::Reads,
+            TaskSpec::Focus { .. } => TaskKind::Focus,
+            TaskSpec::Mvo { .. } => TaskKind::Mvo,
+            TaskSpec::Orien3d { .. } => TaskKind::Orien3d,
+        }
+    }
+
+    /// Whether the task looks at `epc`.
+    pub fn selects(&self, epc: &Epc) -> bool {
+        self.epcs.is_empty() || self.epcs.iter().any(|p| p.matches(epc))
+    }
+
+    /// The task as written in the file (every default filled in).
+    pub fn to_file(&self) -> TaskFile {
+        let table = |v: Result<toml::Value, toml::ser::Error>| match v {
+            Ok(toml::Value::Table(t)) => t,
+            _ => toml::Table::new(),
+        };
+        let (calibration, params) = match &self.spec {
+            TaskSpec::Reads => (CalibrationFile::default(), toml::Table::new()),
+            TaskSpec::Focus {
+                params,
+                calibration: c,
+            } => (
+                CalibrationFile {
+                    camera: Some(c.camera.clone()),
+                    belt_plane: Some(c.belt_plane.clone()),
+                    antennas: Some(c.antennas.clone()),
+                    phase_offsets: Some(c.phase_offsets.clone()),
+                    orientation_model: None,
+                },
+                table(toml::Value::try_from(params)),
+            ),
+            TaskSpec::Mvo {
+                params,
+                calibration: c,
+            } => (
+                CalibrationFile {
+                    camera: Some(c.camera.clone()),
+                    antennas: Some(c.antennas.clone()),
+                    phase_offsets: c.phase_offsets.clone(),
+                    ..CalibrationFile::default()
+                },
+                table(toml::Value::try_from(params)),
+            ),
+            TaskSpec::Orien3d {
+                params: p,
+                calibration: c,
+            } => (
+                CalibrationFile {
+                    orientation_model: c.orientation_model.clone(),
+                    ..CalibrationFile::default()
+                },
+                table(toml::Value::try_from(Orien3dParamsFile {
+                    arrays: p
+                        .arrays
+                        .iter()
+                        .map(|[a, b]| [a.to_hex(), b.to_hex()])
+                        .collect(),
+                    tag_spacing_m: p.tag_spacing_m,
+                    modulation_factor: p.modulation_factor,
+                    tag_phase_shift_rad: p.tag_phase_shift_rad,
+                    angle_step_deg: p.angle_step_deg,
+                    window_s: p.window_s,
+                })),
+            ),
+        };
+        TaskFile {
+            kind: self.kind(),
+            name: Some(self.name.clone()),
+            epcs: self.epcs.iter().map(|p| p.0.clone()).collect(),
+            antennas: self.antennas.clone(),
+            calibration,
+            params,
+        }
+    }
+}
+
+/// What task validation needs from the rest of the configuration.
+pub(crate) struct Context<'a> {
+    /// `reader.antennas`.
+    pub reader_antennas: &'a [u16],
+    /// Whether a `[camera]` is configured.
+    pub has_camera: bool,
+    /// Where relative calibration paths start.
+    pub base_dir: &'a Path,
+}
+
+/// Validates every task, pushing problems; returns the tasks built from what was valid (used
+/// only when there are no problems).
+pub(crate) fn validate_tasks(tasks: &[TaskFile], cx: &Context<'_>, c: &mut Check) -> Vec<Task> {
+    if tasks.is_empty() {
+        c.push(
+            "tasks",
+            "at least one [[tasks]] entry is required (kinds: reads, focus, mvo, orien3d)",
+        );
+    }
+    if tasks.len() > MAX_TASKS {
+        c.push(
+            "tasks",
+            format!("at most {MAX_TASKS} tasks, got {}", tasks.len()),
+        );
+    }
+    let mut names: Vec<String> = Vec::new();
+    let mut out = Vec::with_capacity(tasks.len());
+    for (i, t) in tasks.iter().enumerate().take(MAX_TASKS) {
+        let key = format!("tasks[{i}]");
+        let name = t.name.clone().unwrap_or_else(|| t.kind.name().to_owned());
+        let name_ok = !name.is_empty()
+            && name.chars().count() <= MAX_NAME_LEN
+            && name
+                .chars()
+                .all(|ch| ch.is_ascii_alphanumeric() || ch == '-' || ch == '_');
+        if !name_ok {
+            c.push(
+                format!("{key}.name"),
+                format!("{name:?} must be 1..={MAX_NAME_LEN} letters, digits, '-' or '_'"),
+            );
+        } else if let Some(j) = names.iter().position(|n| *n == name) {
+            let how = if t.name.is_some() {
+                ""
+            } else {
+                " (the kind's name, the default)"
+            };
+            c.push(
+                format!("{key}.name"),
+                format!(
+                    "duplicate task name {name:?}{how}: tasks[{j}] has it too; give each task \
+                     a distinct name"
+                ),
+            );
+        }
+        names.push(name.clone());
+        if t.kind.needs_camera() && !cx.has_camera {
+            c.push(
+                format!("{key}.kind"),
+                format!(
+                    "a {} task needs the camera, and there is no [camera] section",
+                    t.kind.name()
+                ),
+            );
+        }
+        let mut epcs = Vec::with_capacity(t.epcs.len());
+        for (j, e) in t.epcs.iter().enumerate() {
+            match EpcPrefix::parse(e) {
+                Ok(p) if epcs.contains(&p) => c.push(
+                    format!("{key}.epcs[{j}]"),
+                    format!("prefix {e:?} is listed twice"),
+                ),
+                Ok(p) => epcs.push(p),
+                Err(m) => c.push(format!("{key}.epcs[{j}]"), m),
+            }
+        }
+        let antennas = validate_antennas(t, &key, cx, c);
+        let spec = validate_spec(t, &key, &epcs, cx, c);
+        out.push(Task {
+            id: TaskId::try_from(i).unwrap_or(TaskId::MAX),
+            name,
+            epcs,
+            antennas,
+            spec,
+        });
+    }
+    out
+}
+
+fn validate_antennas(t: &TaskFile, key: &str, cx: &Context<'_>, c: &mut Check) -> Vec<u16> {
+    let key = format!("{key}.antennas");
+    for (j, a) in t.antennas.iter().enumerate() {
+        if !cx.reader_antennas.contains(a) {
+            c.push(
+                format!("{key}[{j}]"),
+                format!(
+                    "antenna {a} is not in reader.antennas {:?}",
+                    cx.reader_antennas
+                ),
+            );
+        } else if let Some(k) = t.antennas[..j].iter().position(|b| b == a) {
+            c.push(
+                format!("{key}[{j}]"),
+                format!("antenna {a} is listed twice (also {key}[{k}])"),
+            );
+        }
+    }
+    let resolved = if t.antennas.is_empty() {
+        cx.reader_antennas.to_vec()
+    } else {
+        t.antennas.clone()
+    };
+    if t.kind == TaskKind::Focus && resolved.len() != 2 {
+        let given = if t.antennas.is_empty() {
+            format!(
+                "not given, and reader.antennas has {} port(s)",
+                cx.reader_antennas.len()
+            )
+        } else {
+            format!("got {} port(s)", t.antennas.len())
+        };
+        c.push(
+            key,
+            format!(
+                "{given}: a focus task pairs exactly two antennas (thesis Eq. 3.37-3.38); list \
+                 the two"
+            ),
+        );
+    }
+    resolved
+}
+
+/// The kind's parameters from the `params` table: the first schema error (unknown key, wrong
+/// type) as a problem naming `tasks[i].params.KEY`.
+fn params<T: serde::de::DeserializeOwned + Default>(t: &TaskFile, key: &str, c: &mut Check) -> T {
+    match serde_path_to_error::deserialize(toml::Value::Table(t.params.clone())) {
+        Ok(p) => p,
+        Err(e) => {
+            let inner = path_string(e.path());
+            let full = if inner.is_empty() {
+                format!("{key}.params")
+            } else if inner.starts_with('[') {
+                format!("{key}.params{inner}")
+            } else {
+                format!("{key}.params.{inner}")
+            };
+            let p = schema_problem(
+                full,
+                &format!("{} (kind {})", e.inner().message().trim(), t.kind.name()),
+                &[],
+            );
+            c.problems.push(p);
+            T::default()
+        }
+    }
+}
+
+/// Parameters of `reads`: none.
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct NoParams {}
+
+fn validate_spec(
+    t: &TaskFile,
+    key: &str,
+    epcs: &[EpcPrefix],
+    cx: &Context<'_>,
+    c: &mut Check,
+) -> TaskSpec {
+    let files = calibration(t, key, cx, c);
+    let file = |name: &str| -> Option<PathBuf> {
+        files
+            .iter()
+            .find(|(k, _)| *k == name)
+            .map(|(_, p)| p.clone())
+    };
+    let pkey = format!("{key}.params");
+    match t.kind {
+        TaskKind::Reads => {
+            let _: NoParams = params(t, key, c);
+            TaskSpec::Reads
+        }
+        TaskKind::Focus => {
+            let p: FocusParams = params(t, key, c);
+            c.range_f64(&format!("{pkey}.delta_roi"), p.delta_roi, 0.0, 1.0, "");
+            c.range_u64(
+                &format!("{pkey}.samples_n"),
+                u64::from(p.samples_n),
+                3,
+                10_000,
+            );
+            c.range_u64(&format!("{pkey}.top_k"), u64::from(p.top_k), 1, 1000);
+            c.range_f64(
+                &format!("{pkey}.object_height_m"),
+                p.object_height_m,
+                0.0,
+                5.0,
+                " m",
+            );
+            c.positive_f64(
+                &format!("{pkey}.reach_bound_m"),
+                p.reach_bound_m,
+                10.0,
+                " m",
+            );
+            c.positive_f64(
+                &format!("{pkey}.multipath_step_deg"),
+                p.multipath_step_deg,
+                90.0,
+                " deg",
+            );
+            TaskSpec::Focus {
+                params: p,
+                calibration: FocusCalibration {
+                    camera: file("camera").unwrap_or_default(),
+                    belt_plane: file("belt_plane").unwrap_or_default(),
+                    antennas: file("antennas").unwrap_or_default(),
+                    phase_offsets: file("phase_offsets").unwrap_or_default(),
+                },
+            }
+        }
+        TaskKind::Mvo => {
+            let p: MvoParams = params(t, key, c);
+            validate_mvo(&p, &pkey, c);
+            TaskSpec::Mvo {
+                params: p,
+                calibration: MvoCalibration {
+                    camera: file("camera").unwrap_or_default(),
+                    antennas: file("antennas").unwrap_or_default(),
+                    phase_offsets: file("phase_offsets"),
+                },
+            }
+        }
+        TaskKind::Orien3d => {
+            let p: Orien3dParamsFile = params(t, key, c);
+            TaskSpec::Orien3d {
+                params: validate_orien3d(&p, &pkey, epcs, key, c),
+                calibration: Orien3dCalibration {
+                    orientation_model: file("orientation_model"),
+                },
+            }
+        }
+    }
+}
+
+fn validate_mvo(p: &MvoParams, pkey: &str, c: &mut Check) {
+    c.range_u64(
+        &format!("{pkey}.array_len"),
+        u64::from(p.array_len),
+        2,
+        10_000,
+    );
+    let doa_ok = c.positive_f64(
+        &format!("{pkey}.doa_step_deg"),
+        p.doa_step_deg,
+        45.0,
+        " deg",
+    );
+    c.positive_f64(&format!("{pkey}.scale_step"), p.scale_step, 10.0, "");
+    for (k, v) in [("scale_min", p.scale_min), ("scale_max", p.scale_max)] {
+        if let Some(v) = v {
+            c.positive_f64(&format!("{pkey}.{k}"), v, 1000.0, "");
+        }
+    }
+    if let (Some(lo), Some(hi)) = (p.scale_min, p.scale_max) {
+        if lo >= hi {
+            c.push(
+                format!("{pkey}.scale_max"),
+                format!("must be greater than scale_min ({lo}), got {hi}"),
+            );
+        }
+    }
+    let hi = if doa_ok { p.doa_step_deg } else { 45.0 };
+    let refine_ok = c.positive_f64(
+        &format!("{pkey}.refine_step_deg"),
+        p.refine_step_deg,
+        hi,
+        " deg (at most doa_step_deg)",
+    );
+    let lo = if refine_ok { p.refine_step_deg } else { 0.0 };
+    c.range_f64(
+        &format!("{pkey}.refine_window_deg"),
+        p.refine_window_deg,
+        lo,
+        90.0,
+        " deg",
+    );
+    c.range_u64(
+        &format!("{pkey}.max_iterations"),
+        u64::from(p.max_iterations),
+        1,
+        1000,
+    );
+    c.positive_f64(
+        &format!("{pkey}.stop_threshold_m"),
+        p.stop_threshold_m,
+        1.0,
+        " m",
+    );
+    c.positive_f64(
+        &format!("{pkey}.initial_damping"),
+        p.initial_damping,
+        1e6,
+        "",
+    );
+}
+
+fn validate_orien3d(
+    p: &Orien3dParamsFile,
+    pkey: &str,
+    epcs: &[EpcPrefix],
+    key: &str,
+    c: &mut Check,
+) -> Orien3dParams {
+    if p.arrays.is_empty() {
+        c.push(
+            format!("{pkey}.arrays"),
+            "missing: list the two-tag arrays as pairs of EPCs, e.g. arrays = [[\"E280...01\", \
+             \"E280...02\"]]",
+        );
+    }
+    let mut arrays = Vec::with_capacity(p.arrays.len());
+    let mut seen: Vec<(Epc, String)> = Vec::new();
+    for (j, pair) in p.arrays.iter().enumerate() {
+        let mut parsed = [Epc::EMPTY; 2];
+        let mut ok = true;
+        for (k, hex) in pair.iter().enumerate() {
+            let akey = format!("{pkey}.arrays[{j}][{k}]");
+            match Epc::from_hex(hex.trim()).filter(|e| !e.as_bytes().is_empty()) {
+                None => {
+                    ok = false;
+                    c.push(
+                        &akey,
+                        format!(
+                            "{hex:?} is not an EPC: an even number of hex digits, 2..={}",
+                            2 * llrp::tagread::MAX_EPC_BYTES
+                        ),
+                    );
+                }
+                Some(e) => {
+                    if let Some((_, other)) = seen.iter().find(|(s, _)| *s == e) {
+                        ok = false;
+                        c.push(
+                            &akey,
+                            format!("EPC {hex:?} is already in an array ({other})"),
+                        );
+                    } else if !epcs.is_empty() && !epcs.iter().any(|pre| pre.matches(&e)) {
+                        ok = false;
+                        c.push(&akey, format!("EPC {hex:?} is not selected by {key}.epcs"));
+                    }
+                    seen.push((e, akey));
+                    if let Some(slot) = parsed.get_mut(k) {
+                        *slot = e;
+                    }
+                }
+            }
+        }
+        if ok {
+            arrays.push(parsed);
+        }
+    }
+    c.range_f64(
+        &format!("{pkey}.tag_spacing_m"),
+        p.tag_spacing_m,
+        0.01,
+        0.2,
+        " m",
+    );
+    c.positive_f64(
+        &format!("{pkey}.modulation_factor"),
+        p.modulation_factor,
+        100.0,
+        "",
+    );
+    c.range_f64(
+        &format!("{pkey}.tag_phase_shift_rad"),
+        p.tag_phase_shift_rad,
+        0.0,
+        std::f64::consts::TAU,
+        " rad",
+    );
+    c.positive_f64(
+        &format!("{pkey}.angle_step_deg"),
+        p.angle_step_deg,
+        45.0,
+        " deg",
+    );
+    c.positive_f64(&format!("{pkey}.window_s"), p.window_s, 60.0, " s");
+    Orien3dParams {
+        arrays,
+        tag_spacing_m: p.tag_spacing_m,
+        modulation_factor: p.modulation_factor,
+        tag_phase_shift_rad: p.tag_phase_shift_rad,
+        angle_step_deg: p.angle_step_deg,
+        window_s: p.window_s,
+    }
+}
+
+/// The calibration files of a task: each required one present, none the kind does not use,
+/// each a readable regular file. Returns (key, resolved path) for those given.
+fn calibration(
+    t: &TaskFile,
+    key: &str,
+    cx: &Context<'_>,
+    c: &mut Check,
+) -> Vec<(&'static str, PathBuf)> {
+    let wanted = t.kind.calibration();
+    let mut out = Vec::new();
+    for (name, given) in t.calibration.entries() {
+        let ckey = format!("{key}.calibration.{name}");
+        let spec = wanted.iter().find(|(k, _, _)| *k == name);
+        match (spec, given) {
+            (None, Some(_)) => {
+                let takes = if wanted.is_empty() {
+                    "none".to_owned()
+                } else {
+                    wanted
+                        .iter()
+                        .map(|(k, _, _)| *k)
+                        .collect::<Vec<_>>()
+                        .join(", ")
+                };
+                c.push(
+                    ckey,
+                    format!(
+                        "a {} task does not use this file (it takes: {takes})",
+                        t.kind.name()
+                    ),
+                );
+            }
+            (Some((_, true, what)), None) => c.push(
+                ckey,
+                format!("missing: a {} task needs this file: {what}", t.kind.name()),
+            ),
+            (Some(_), Some(p)) => {
+                let resolved = cx.base_dir.join(p);
+                if let Err(e) = check_file(&resolved) {
+                    let rel = if p.is_relative() {
+                        format!(
+                            " (relative paths start at the config file's directory, {})",
+                            cx.base_dir.display()
+                        )
+                    } else {
+                        String::new()
+                    };
+                    c.push(ckey, format!("{}: {e}{rel}", resolved.display()));
+                }
+                out.push((name, resolved));
+            }
+            (_, None) => {}
+        }
+    }
+    out
+}
+
+/// A readable regular file.
+fn check_file(p: &Path) -> Result<(), String> {
+    let m = std::fs::metadata(p).map_err(|e| e.to_string())?;
+    if !m.is_file() {
+        return Err("not a regular file".to_owned());
+    }
+    std::fs::File::open(p)
+        .map(|_| ())
+        .map_err(|e| e.to_string())
+}

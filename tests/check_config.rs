@@ -1,0 +1,159 @@
+//! `tagsight check-config` through the built binary: the shipped files pass with a summary; a
+//! bad file exits 78 (EX_CONFIG) with the key, line and column on stderr; other failures keep
+//! exit status 1.
+
+mod common;
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+use common::BIN;
+
+fn shipped(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("config")
+        .join(name)
+}
+
+fn check(args: &[&std::ffi::OsStr]) -> Output {
+    Command::new(BIN)
+        .arg("check-config")
+        .args(args)
+        .output()
+        .expect("run tagsight")
+}
+
+fn text(b: &[u8]) -> String {
+    String::from_utf8_lossy(b).into_owned()
+}
+
+#[test]
+fn the_shipped_files_pass_with_a_summary() {
+    for (name, task) in [
+        ("tagsight.toml", "gantry-focus"),
+        ("demo.toml", "conveyor-focus"),
+    ] {
+        let out = check(&[shipped(name).as_os_str()]);
+        let stdout = text(&out.stdout);
+        assert_eq!(out.status.code(), Some(0), "{name}: {}", text(&out.stderr));
+        assert!(stdout.contains(": ok\n"), "{stdout}");
+        assert!(
+            stdout.contains(&format!("{task} (focus): antennas 1,2")),
+            "{stdout}"
+        );
+        assert!(stdout.contains("mode autoset-dense (1000)"), "{stdout}");
+    }
+}
+
+/// The gantry file with one line replaced, in a directory that has its calibration files.
+fn broken(from: &str, to: &str) -> (tempfile::TempDir, PathBuf) {
+    let dir = tempfile::tempdir().unwrap();
+    let cal = dir.path().join("calibration");
+    std::fs::create_dir(&cal).unwrap();
+    for e in std::fs::read_dir(shipped("calibration")).unwrap() {
+        let e = e.unwrap();
+        std::fs::copy(e.path(), cal.join(e.file_name())).unwrap();
+    }
+    let good = std::fs::read_to_string(shipped("tagsight.toml")).unwrap();
+    assert!(good.contains(from), "the shipped file has no {from:?}");
+    let path = dir.path().join("tagsight.toml");
+    std::fs::write(&path, good.replacen(from, to, 1)).unwrap();
+    (dir, path)
+}
+
+fn line_of(path: &Path, needle: &str) -> usize {
+    std::fs::read_to_string(path)
+        .unwrap()
+        .lines()
+        .position(|l| l.starts_with(needle))
+        .unwrap()
+        + 1
+}
+
+#[test]
+fn a_value_out_of_range_exits_78_naming_the_key() {
+    let (_dir, path) = broken("delta_roi = 0.8", "delta_roi = 1.5");
+    let out = check(&[path.as_os_str()]);
+    let stderr = text(&out.stderr);
+    assert_eq!(out.status.code(), Some(78), "{stderr}");
+    let line = line_of(&path, "delta_roi");
+    let want = format!(
+        "{}:{line}:13: tasks[1].params.delta_roi: must be in 0..=1, got 1.5",
+        path.display()
+    );
+    assert!(stderr.contains(&want), "stderr lacks {want:?}:\n{stderr}");
+    assert!(
+        out.stdout.is_empty(),
+        "nothing on stdout: {}",
+        text(&out.stdout)
+    );
+}
+
+#[test]
+fn an_unknown_key_exits_78_naming_it() {
+    let (_dir, path) = broken("fps = 30", "frames_per_second = 30");
+    let out = check(&[path.as_os_str()]);
+    let stderr = text(&out.stderr);
+    assert_eq!(out.status.code(), Some(78), "{stderr}");
+    let line = line_of(&path, "frames_per_second");
+    assert!(
+        stderr.contains(&format!(
+            ":{line}:1: camera.frames_per_second: unknown field"
+        )),
+        "{stderr}"
+    );
+}
+
+#[test]
+fn a_missing_calibration_file_exits_78_naming_the_key() {
+    let (dir, path) = broken("x", "x");
+    std::fs::remove_file(dir.path().join("calibration/belt_plane.yaml")).unwrap();
+    let out = check(&[path.as_os_str()]);
+    let stderr = text(&out.stderr);
+    assert_eq!(out.status.code(), Some(78), "{stderr}");
+    assert!(
+        stderr.contains("tasks[1].calibration.belt_plane: "),
+        "{stderr}"
+    );
+    assert!(stderr.contains("belt_plane.yaml"), "{stderr}");
+}
+
+#[test]
+fn an_unreadable_or_malformed_file_exits_78() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = check(&[dir.path().join("none.toml").as_os_str()]);
+    assert_eq!(out.status.code(), Some(78), "{}", text(&out.stderr));
+    let bad = dir.path().join("bad.toml");
+    std::fs::write(&bad, "[reader\n").unwrap();
+    let out = check(&[bad.as_os_str()]);
+    let stderr = text(&out.stderr);
+    assert_eq!(out.status.code(), Some(78), "{stderr}");
+    assert!(stderr.contains("bad.toml:1:"), "{stderr}");
+}
+
+#[test]
+fn the_effective_configuration_checks_again() {
+    let out = check(&["--effective".as_ref(), shipped("tagsight.toml").as_os_str()]);
+    assert_eq!(out.status.code(), Some(0), "{}", text(&out.stderr));
+    let effective = text(&out.stdout);
+    // Defaults the shipped file leaves out are written.
+    assert!(
+        effective.contains("keepalive_interval_ms = 2000"),
+        "{effective}"
+    );
+    assert!(effective.contains("samples_n = 30"), "{effective}");
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("effective.toml");
+    std::fs::write(&path, &effective).unwrap();
+    let again = check(&[path.as_os_str()]);
+    assert_eq!(again.status.code(), Some(0), "{}", text(&again.stderr));
+}
+
+#[test]
+fn other_failures_keep_exit_status_1() {
+    let out = Command::new(BIN)
+        .args(["decode", "/nonexistent/session.pcap"])
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(1), "{}", text(&out.stderr));
+}
