@@ -5,6 +5,10 @@
 # make test   deps, then format check, clippy (no warnings), the whole test suite
 # make bench  the decode benchmarks (criterion) and the sllurp baseline, same sitting
 # make fuzz   run each cargo-fuzz target for FUZZ_SECONDS (needs cargo-fuzz)
+# make install  build the release binary and install it with the systemd unit, the sysusers and
+#             tmpfiles files and the example configuration (PREFIX, DESTDIR, SYSCONFDIR aware;
+#             an existing /etc/tagsight/tagsight.toml is never overwritten)
+# make uninstall  remove what install put in place, except the configuration
 
 SHELL := /bin/bash
 DEBIAN_PACKAGES := pkg-config clang libclang-dev libopencv-dev tshark
@@ -13,11 +17,26 @@ CARGO ?= cargo
 FUZZ_SECONDS ?= 60
 DEMO_ADDR ?= 127.0.0.1:15084
 
-.PHONY: deps demo test bench fuzz clean
+# Install locations (GNU conventions). Units, sysusers.d and tmpfiles.d under PREFIX/lib are on
+# systemd's search paths for PREFIX /usr/local and /usr.
+PREFIX ?= /usr/local
+DESTDIR ?=
+BINDIR ?= $(PREFIX)/bin
+SYSCONFDIR ?= /etc
+UNITDIR ?= $(PREFIX)/lib/systemd/system
+SYSUSERSDIR ?= $(PREFIX)/lib/sysusers.d
+TMPFILESDIR ?= $(PREFIX)/lib/tmpfiles.d
+CONFDIR := $(SYSCONFDIR)/tagsight
+TARGET_DIR ?= $(or $(CARGO_TARGET_DIR),target)
+# The binary install-files copies (install builds it first).
+INSTALL_BIN ?= $(TARGET_DIR)/release/tagsight
+
+.PHONY: deps demo test bench fuzz clean release install install-files uninstall
 
 deps:
 	@missing=""; \
 	for p in $(DEBIAN_PACKAGES); do dpkg -s $$p >/dev/null 2>&1 || missing="$$missing $$p"; done; \
+	command -v systemd-analyze >/dev/null 2>&1 || missing="$$missing systemd"; \
 	if [ -n "$$missing" ]; then \
 	  echo "installing Debian packages:$$missing"; \
 	  $(SUDO) apt-get update -q && \
@@ -51,6 +70,40 @@ fuzz:
 	  mkdir -p corpus/$$t && cp -n seeds/$$t/* corpus/$$t/ 2>/dev/null; \
 	  RUSTC_BOOTSTRAP=1 cargo fuzz run $$t corpus/$$t -- -max_total_time=$(FUZZ_SECONDS) || exit 1; \
 	done
+
+release:
+	$(CARGO) build --release --locked --bin tagsight
+
+install: release install-files
+
+install-files:
+	install -D -m 0755 $(INSTALL_BIN) $(DESTDIR)$(BINDIR)/tagsight
+	install -d -m 0755 $(DESTDIR)$(UNITDIR) $(DESTDIR)$(CONFDIR)/calibration
+	sed -e 's|/usr/local/bin/tagsight|$(BINDIR)/tagsight|g' -e 's|/etc/tagsight/|$(CONFDIR)/|g' \
+	  systemd/tagsight.service > $(DESTDIR)$(UNITDIR)/tagsight.service
+	chmod 0644 $(DESTDIR)$(UNITDIR)/tagsight.service
+	install -D -m 0644 systemd/tagsight.sysusers $(DESTDIR)$(SYSUSERSDIR)/tagsight.conf
+	install -D -m 0644 systemd/tagsight.tmpfiles $(DESTDIR)$(TMPFILESDIR)/tagsight.conf
+	install -m 0644 config/tagsight.toml $(DESTDIR)$(CONFDIR)/tagsight.toml.example
+	@for f in config/tagsight.toml config/calibration/*; do \
+	  dest=$(DESTDIR)$(CONFDIR)/$${f#config/}; \
+	  if [ -e "$$dest" ]; then echo "keeping the existing $$dest"; \
+	  else install -m 0644 "$$f" "$$dest"; fi; \
+	done
+	@if [ -z "$(DESTDIR)" ] && [ -d /run/systemd/system ]; then \
+	  systemd-sysusers $(SYSUSERSDIR)/tagsight.conf && \
+	  systemd-tmpfiles --create $(TMPFILESDIR)/tagsight.conf && \
+	  systemctl daemon-reload && \
+	  echo "installed; start it with: systemctl enable --now tagsight"; \
+	else \
+	  echo "installed under '$(DESTDIR)'; on the target run: systemd-sysusers; systemd-tmpfiles --create; systemctl daemon-reload; systemctl enable --now tagsight"; \
+	fi
+
+uninstall:
+	rm -f $(DESTDIR)$(BINDIR)/tagsight $(DESTDIR)$(UNITDIR)/tagsight.service \
+	  $(DESTDIR)$(SYSUSERSDIR)/tagsight.conf $(DESTDIR)$(TMPFILESDIR)/tagsight.conf \
+	  $(DESTDIR)$(CONFDIR)/tagsight.toml.example
+	@echo "kept $(CONFDIR) and the tagsight user"
 
 clean:
 	$(CARGO) clean

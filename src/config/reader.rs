@@ -552,7 +552,7 @@ impl ReaderFile {
             let key = format!("reader.antennas[{i}]");
             if !R420_PORTS.contains(a) {
                 c.push(&key, format!("{a} is not an R420 antenna port (1..=4)"));
-            } else if let Some(j) = self.antennas[..i].iter().position(|b| b == a) {
+            } else if let Some(j) = self.antennas.iter().take(i).position(|b| b == a) {
                 c.push(
                     &key,
                     format!("port {a} is listed twice (also reader.antennas[{j}])"),

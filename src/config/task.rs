@@ -612,7 +612,7 @@ fn validate_antennas(t: &TaskFile, key: &str, cx: &Context<'_>, c: &mut Check) -
                     cx.reader_antennas
                 ),
             );
-        } else if let Some(k) = t.antennas[..j].iter().position(|b| b == a) {
+        } else if let Some(k) = t.antennas.iter().take(j).position(|b| b == a) {
             c.push(
                 format!("{key}[{j}]"),
                 format!("antenna {a} is listed twice (also {key}[{k}])"),

@@ -102,6 +102,20 @@ fn a_minimal_file_takes_the_documented_defaults() {
 }
 
 #[test]
+fn integers_are_taken_where_floats_are_expected() {
+    let c = parse(
+        &with_focus("object_height_m = 0\nreach_bound_m = 1\n")
+            .replace("antennas = [1, 2]\n", "antennas = [1, 2]\npower_dbm = 30\n"),
+    )
+    .unwrap();
+    assert_eq!(c.reader.power_dbm, Some(30.0));
+    let TaskSpec::Focus { params, .. } = &c.tasks[1].spec else {
+        panic!("not focus");
+    };
+    assert_eq!((params.object_height_m, params.reach_bound_m), (0.0, 1.0));
+}
+
+#[test]
 fn an_empty_camera_section_is_the_default_camera() {
     let c = parse(&with_reads("[camera]\n")).unwrap();
     let cam = c.camera.unwrap();
