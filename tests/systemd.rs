@@ -100,7 +100,16 @@ fn the_unit_runs_the_installed_daemon_on_the_installed_config() {
     ] {
         assert!(lines.contains(&want), "the unit lacks {want:?}");
     }
-    // The directory the unit binds is the one tmpfiles creates.
+    // The directory the unit binds is the one tmpfiles creates, and it is (re)created before
+    // the first sandboxed command, which needs it to exist.
+    let pre: Vec<&&str> = lines
+        .iter()
+        .filter(|l| l.starts_with("ExecStartPre="))
+        .collect();
+    assert_eq!(
+        pre.first().map(|l| **l),
+        Some("ExecStartPre=+/usr/bin/systemd-tmpfiles --create tagsight.conf")
+    );
     let tmpfiles = std::fs::read_to_string(systemd_file("tagsight.tmpfiles")).unwrap();
     assert!(tmpfiles
         .lines()
