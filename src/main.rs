@@ -6,7 +6,7 @@ use std::process::ExitCode;
 
 use anyhow::Context;
 use clap::{Parser, Subcommand};
-use tagsight::cli::{check_config, decode, emulate, inventory, replay, simulate};
+use tagsight::cli::{check_config, decode, emulate, inventory, replay, run as daemon, simulate};
 use tracing_subscriber::EnvFilter;
 
 /// Fuses an Impinj R420 RFID reader (LLRP) with a camera.
@@ -30,21 +30,35 @@ enum Command {
     /// Replay a session directory (pcap, video, frames.csv) in timestamp order; print a summary
     /// as JSON.
     Replay(replay::ReplayArgs),
+    /// Run the daemon: the reader (and camera) of the configuration through the tasks to the
+    /// iceoryx2 services, until SIGINT/SIGTERM; SIGHUP reloads task parameters.
+    Run(daemon::RunArgs),
     /// Simulate a scene into a session directory: reader.pcap, video.avi, frames.csv,
     /// truth.json, manifest.toml.
     Simulate(simulate::SimulateArgs),
 }
 
+impl Command {
+    /// The daemon configuration the command runs with, if any (its `[logging]` applies).
+    fn config_path(&self) -> Option<&std::path::Path> {
+        match self {
+            Command::Run(a) => Some(&a.config),
+            Command::Replay(a) => a.config.as_deref(),
+            _ => None,
+        }
+    }
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
-    // Logs go to stderr: stdout carries data. RUST_LOG overrides the default level.
-    tracing_subscriber::fmt()
-        .with_env_filter(
-            EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new("info")),
-        )
-        .with_writer(std::io::stderr)
-        .with_ansi(std::io::stderr().is_terminal())
-        .init();
+    // A bad file is reported (exit 78) when the command loads it; here it only means the
+    // default logging.
+    let logging = cli
+        .command
+        .config_path()
+        .and_then(|p| tagsight::config::Config::load(p).ok())
+        .map(|c| c.logging);
+    init_logging(logging.as_ref());
     match run(cli) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
@@ -62,9 +76,26 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Emulate(args) => runtime()?.block_on(emulate::run(args))?,
         Command::Inventory(args) => runtime()?.block_on(inventory::run(args))?,
         Command::Replay(args) => runtime()?.block_on(replay::run(args))?,
+        Command::Run(args) => runtime()?.block_on(daemon::run(args))?,
         Command::Simulate(args) => runtime()?.block_on(simulate::run(args))?,
     }
     Ok(())
+}
+
+/// Logs go to stderr (the journal under systemd): stdout carries data. `RUST_LOG` overrides
+/// the configuration's `[logging] level`, which overrides the default `info`.
+fn init_logging(cfg: Option<&tagsight::config::LoggingSettings>) {
+    let filter = EnvFilter::try_from_default_env().unwrap_or_else(|_| {
+        cfg.and_then(|c| EnvFilter::try_new(&c.level).ok())
+            .unwrap_or_else(|| EnvFilter::new("info"))
+    });
+    let builder = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr);
+    match cfg.map(|c| c.format) {
+        Some(tagsight::config::LogFormat::Json) => builder.json().init(),
+        _ => builder.with_ansi(std::io::stderr().is_terminal()).init(),
+    }
 }
 
 fn runtime() -> anyhow::Result<tokio::runtime::Runtime> {

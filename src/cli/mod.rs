@@ -16,6 +16,7 @@ pub mod emulate;
 pub mod inventory;
 pub mod output;
 pub mod replay;
+pub mod run;
 mod signal;
 pub mod simulate;
 
@@ -35,6 +36,9 @@ pub enum CliError {
     /// The scene file or an override is wrong (the message names the key).
     #[error("{0}")]
     Scene(String),
+    /// The daemon could not start or run (the message says which part).
+    #[error("daemon: {0}")]
+    Daemon(String),
     /// The simulation failed.
     #[error("simulate: {0}")]
     Simulate(String),

@@ -43,6 +43,10 @@ pub struct ReplayArgs {
     /// Frame rate to time frames by when the session has no frames.csv (default: the video's).
     #[arg(long, value_name = "FPS", value_parser = parse_positive)]
     pub fps: Option<f64>,
+    /// Run the session through the daemon graph of this configuration (tasks, publishing on
+    /// iceoryx2) instead of summarising it; prints what the daemon did as JSON.
+    #[arg(long, value_name = "FILE")]
+    pub config: Option<PathBuf>,
 }
 
 fn parse_positive(s: &str) -> Result<f64, String> {
@@ -231,6 +235,11 @@ fn replay_blocking(args: &ReplayArgs, stop: Arc<StopSignal>) -> Result<Summary, 
 /// place), [`CliError::Output`], [`CliError::Signal`], [`CliError::Interrupted`] on a second
 /// signal while stopping.
 pub async fn run(args: ReplayArgs) -> Result<(), CliError> {
+    if let Some(config) = &args.config {
+        let summary =
+            super::run::replay(&args.dir, config, args.speed, args.fps, args.no_video).await?;
+        return print_json(&summary);
+    }
     let mut shutdown = Shutdown::new().map_err(CliError::Signal)?;
     let stop = StopSignal::new();
     let task_stop = Arc::clone(&stop);
@@ -254,7 +263,12 @@ pub async fn run(args: ReplayArgs) -> Result<(), CliError> {
         // Cancelled: the runtime is shutting down.
         Err(_) => return Err(CliError::Interrupted),
     };
-    let text = serde_json::to_string_pretty(&summary)
+    print_json(&summary)
+}
+
+/// Prints `value` as pretty JSON on stdout (a consumer that went away ends quietly).
+fn print_json(value: &impl Serialize) -> Result<(), CliError> {
+    let text = serde_json::to_string_pretty(value)
         .map_err(|e| CliError::Output(std::io::Error::other(e)))?;
     let mut out = std::io::stdout().lock();
     match writeln!(out, "{text}").and_then(|()| out.flush()) {

@@ -159,11 +159,15 @@ impl Graph {
         &self.tasks
     }
 
-    /// Hands task `index` new parameters (applied between two samples).
-    pub fn reload(&self, index: usize, params: toml::Table) {
-        if let Some(inbox) = self.task_inboxes.get(index) {
-            // A reload must not be lost to a full inbox: wait for room (the task drains it).
-            let _ = inbox.send(TaskInput::Reload(params));
+    /// Hands task `index` its new configuration (applied between two samples). Never waits:
+    /// on a full inbox the oldest sample makes room (counted as a lag drop).
+    pub fn reload(&self, index: usize, task: crate::config::Task) {
+        let (Some(inbox), Some((_, _, tc))) = (self.task_inboxes.get(index), self.tasks.get(index))
+        else {
+            return;
+        };
+        if let Ok(Some(_)) = inbox.push_drop_oldest(TaskInput::Reload(Box::new(task))) {
+            tc.lag_drops.fetch_add(1, Ordering::Relaxed);
         }
     }
 

@@ -12,6 +12,7 @@ use std::sync::Arc;
 
 use super::counters::TaskCounters;
 use super::inbox::Inbox;
+use crate::config::Task as TaskConfig;
 use crate::results::{SyncedRead, TaskId, TaskResult, TaskState};
 use crate::sync::SyncedSample;
 
@@ -20,18 +21,12 @@ pub trait Task: Send {
     /// Handles one sample, appending results to `out`.
     fn on_sample(&mut self, sample: &SyncedSample, out: &mut Vec<TaskResult>);
 
-    /// Applies new parameters (SIGHUP) where that is safe; `Err` says why not (the task keeps
-    /// its old parameters).
+    /// Applies the task's new configuration (SIGHUP) where that is safe; `Err` says why not
+    /// (the task keeps its old parameters).
     ///
     /// # Errors
-    /// When the parameters cannot be applied to a running task.
-    fn reload(&mut self, params: &toml::Table) -> Result<(), String> {
-        if params.is_empty() {
-            Ok(())
-        } else {
-            Err("this task kind takes no parameters".into())
-        }
-    }
+    /// When the change cannot be applied to a running task.
+    fn reload(&mut self, new: &TaskConfig) -> Result<(), String>;
 }
 
 /// Builds a task; called again to restart it after a panic.
@@ -41,8 +36,8 @@ pub type TaskFactory = Box<dyn Fn() -> Box<dyn Task> + Send>;
 pub enum TaskInput {
     /// A sample from the sync actor.
     Sample(SyncedSample),
-    /// New parameters (SIGHUP).
-    Reload(toml::Table),
+    /// New configuration of this task (SIGHUP).
+    Reload(Box<TaskConfig>),
 }
 
 /// Where a task's results go: the publisher, losslessly (replay) or dropping when full (live).
@@ -104,15 +99,16 @@ pub fn run_task(
 }
 
 /// The pass-through task: every synced read, as it is, on the `reads` service.
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone)]
 pub struct ReadsTask {
     id: TaskId,
+    config: TaskConfig,
 }
 
 impl ReadsTask {
-    /// The task with id `id`.
-    pub fn new(id: TaskId) -> Self {
-        Self { id }
+    /// The task with id `id`, configured by `config`.
+    pub fn new(id: TaskId, config: TaskConfig) -> Self {
+        Self { id, config }
     }
 }
 
@@ -125,5 +121,15 @@ impl Task for ReadsTask {
                 utc_ns: m.utc_ns,
             })
         }));
+    }
+
+    fn reload(&mut self, new: &TaskConfig) -> Result<(), String> {
+        // Its EPC filter and antennas shape the sync actor's subscription, which is fixed
+        // while the graph runs; the name is only a label.
+        if new.epcs != self.config.epcs || new.antennas != self.config.antennas {
+            return Err("epcs and antennas of a `reads` task take effect at the next start".into());
+        }
+        self.config = new.clone();
+        Ok(())
     }
 }
