@@ -7,14 +7,17 @@
 //!   [`model::Frame`], [`model::Timestamp`].
 //! - [`results`]: what the tasks produce and the publisher sends (identities, trajectories,
 //!   positions, orientations, synced reads, status).
-//! - [`source`]: where reads and frames come from; today [`source::replay`], a recorded or
-//!   simulated session directory on virtual time.
+//! - [`source`]: where reads and frames come from: [`source::replay`], a recorded or
+//!   simulated session directory on virtual time, and [`source::camera`], a V4L2 camera.
 //! - [`sim`]: the scene simulator.
+//! - [`record`]: a live reader and camera into a session directory (`tagsight record`).
 //! - [`cli`]: the subcommands of the `tagsight` binary (`emulate`, `inventory`, `decode`,
-//!   `replay`): their arguments and implementations. `src/main.rs` only parses and dispatches.
+//!   `replay`, `simulate`, `record`): their arguments and implementations. `src/main.rs` only
+//!   parses and dispatches.
 
 pub mod cli;
 pub mod model;
+pub mod record;
 pub mod results;
 pub mod sim;
 pub mod source;

@@ -55,7 +55,8 @@ pub struct InventoryArgs {
     pub count: Option<u64>,
 }
 
-fn parse_seconds(s: &str) -> Result<Duration, String> {
+/// A positive, finite number of seconds (`--duration`).
+pub(crate) fn parse_seconds(s: &str) -> Result<Duration, String> {
     let secs: f64 = s
         .parse()
         .map_err(|e| format!("{s:?} is not a number: {e}"))?;

@@ -6,6 +6,7 @@
 //! - [`decode`]: a raw LLRP byte stream or a pcap/pcapng of LLRP traffic, as JSON lines.
 //! - [`simulate`]: a scene turned into a session directory (pcap, video, truth).
 //! - [`replay`]: a session directory replayed on virtual time, summarised as JSON.
+//! - [`record`]: a live reader and camera into a session directory.
 //!
 //! Data goes to stdout, one record a line; logs and diagnostics go to stderr.
 
@@ -13,6 +14,7 @@ pub mod decode;
 pub mod emulate;
 pub mod inventory;
 pub mod output;
+pub mod record;
 pub mod replay;
 mod signal;
 pub mod simulate;
@@ -78,6 +80,10 @@ pub enum CliError {
     /// file and the place in it).
     #[error(transparent)]
     Replay(#[from] crate::source::replay::ReplayError),
+    /// A recording failed: the recorder's own message (it names the camera, the reader or
+    /// the file).
+    #[error(transparent)]
+    Record(#[from] crate::record::RecordError),
     /// Writing to stdout failed (other than the consumer going away, which ends quietly).
     #[error("writing output: {0}")]
     Output(std::io::Error),

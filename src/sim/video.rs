@@ -254,6 +254,31 @@ impl VideoSink {
         Ok(())
     }
 
+    /// Appends an already-encoded JPEG frame captured at `utc_ns`, as it is (no re-encoding:
+    /// `tagsight record` stores a camera's own MJPG frames). The caller vouches that it
+    /// decodes to the video's size; the muxer checks only the SOI marker.
+    ///
+    /// # Errors
+    /// [`VideoError::Avi`] for bytes that do not start like a JPEG or a file grown too large;
+    /// [`VideoError::Io`] if writing `frames.csv` fails.
+    pub fn write_jpeg(&mut self, jpeg: &[u8], utc_ns: Timestamp) -> Result<(), VideoError> {
+        self.avi
+            .write_jpeg(jpeg)
+            .map_err(|source| VideoError::Avi {
+                path: self.video_path.clone(),
+                source,
+            })?;
+        writeln!(self.csv, "{},{utc_ns}", self.frames).map_err(io_err(&self.csv_path))?;
+        self.frames += 1;
+        Ok(())
+    }
+
+    /// The frame size of the video.
+    pub fn size(&self) -> (u32, u32) {
+        // Made from u32s in `create`.
+        (self.size.width as u32, self.size.height as u32)
+    }
+
     /// Frames written so far.
     pub fn frames_written(&self) -> u64 {
         self.frames

@@ -1,13 +1,21 @@
 //! `manifest.toml`: what a session directory is and which format it is written in.
 //!
 //! ```toml
-//! format_version = 1          # the session format the writer used
+//! format_version = 2          # the session format the writer used
 //! min_reader_version = 1      # the oldest replay format version that reads it correctly
 //! scene = "scenes/conveyor.toml"  # simulated sessions: the scene file (absent for real captures)
 //! seed = 7                    # simulated sessions: the simulator's seed (absent for real captures)
+//! origin = "recorded"         # format 2, recorded sessions: how the session came to be
+//! reader = "192.0.2.10:5084"  # format 2, recorded sessions: the reader's address
+//! camera = "/dev/video0"      # format 2, recorded sessions: the camera device
+//! camera_mode = "MJPG 640x480 at 30 fps"  # format 2, recorded sessions: the mode it was set to
 //! tagsight_version = "0.1.0"  # the tagsight that wrote the session
 //! created_utc = 2025-03-01T12:00:00Z  # when it was written (a TOML offset date-time)
 //! ```
+//!
+//! Format history: 1, the keys above but `origin`, `reader`, `camera` and `camera_mode`; 2
+//! (`tagsight record`) added those four, all optional, so a format 2 file is written with
+//! `min_reader_version = 1` ([`WRITTEN_MIN_READER`]): a format 1 reader reads it, ignoring them.
 //!
 //! Versioning (as in `shared/docs/STYLE.md`, "Versioned file formats"): this build writes
 //! [`FORMAT_VERSION`] and reads formats [`MIN_SUPPORTED_FORMAT`] to [`FORMAT_VERSION`]. A file
@@ -25,26 +33,38 @@ use super::error::ReplayError;
 use crate::model::Timestamp;
 
 /// The session format this build writes, and the newest it reads.
-pub const FORMAT_VERSION: u32 = 1;
+pub const FORMAT_VERSION: u32 = 2;
 /// The oldest session format this build reads.
 pub const MIN_SUPPORTED_FORMAT: u32 = 1;
+/// The `min_reader_version` this build writes: format 2 only added optional keys, which a
+/// format 1 reader may ignore.
+pub const WRITTEN_MIN_READER: u32 = 1;
 
 // The supported range is non-empty and excludes 0 (what a file with no version would say).
 const _: () = assert!(MIN_SUPPORTED_FORMAT >= 1);
 const _: () = assert!(MIN_SUPPORTED_FORMAT <= FORMAT_VERSION);
+// What is written claims a reader version that exists and that this build itself satisfies.
+const _: () = assert!(WRITTEN_MIN_READER >= 1 && WRITTEN_MIN_READER <= FORMAT_VERSION);
 
 /// Largest manifest read, bytes: a manifest is a handful of lines.
 pub const MAX_MANIFEST_BYTES: u64 = 64 * 1024;
 
 /// The keys of this format, in the order they are written.
-const KEYS: [&str; 6] = [
+const KEYS: [&str; 10] = [
     "format_version",
     "min_reader_version",
     "scene",
     "seed",
+    "origin",
+    "reader",
+    "camera",
+    "camera_mode",
     "tagsight_version",
     "created_utc",
 ];
+
+/// `origin` of a session written by `tagsight record`.
+pub const ORIGIN_RECORDED: &str = "recorded";
 
 /// The contents of `manifest.toml`.
 #[derive(Debug, Clone, PartialEq, Eq, serde::Serialize)]
@@ -57,6 +77,15 @@ pub struct Manifest {
     pub scene: Option<String>,
     /// The simulator's seed; `None` for a real capture.
     pub seed: Option<u64>,
+    /// How the session came to be: [`ORIGIN_RECORDED`] for `tagsight record`; `None` when
+    /// the writer did not say (simulated sessions say it with `scene` and `seed`).
+    pub origin: Option<String>,
+    /// The reader's address, for a recorded session.
+    pub reader: Option<String>,
+    /// The camera device, for a recorded session.
+    pub camera: Option<String>,
+    /// The mode the camera was set to (`MJPG 640x480 at 30 fps`), for a recorded session.
+    pub camera_mode: Option<String>,
     /// The tagsight version that wrote the session.
     pub tagsight_version: String,
     /// When the session was written.
@@ -68,11 +97,32 @@ impl Manifest {
     pub fn new(scene: Option<String>, seed: Option<u64>, created_utc: Timestamp) -> Self {
         Self {
             format_version: FORMAT_VERSION,
-            min_reader_version: FORMAT_VERSION,
+            min_reader_version: WRITTEN_MIN_READER,
             scene,
             seed,
+            origin: None,
+            reader: None,
+            camera: None,
+            camera_mode: None,
             tagsight_version: env!("CARGO_PKG_VERSION").to_owned(),
             created_utc,
+        }
+    }
+
+    /// The manifest of a session recorded from the reader at `reader` and the camera
+    /// `camera` set to `camera_mode`, started at `created_utc`.
+    pub fn recorded(
+        reader: String,
+        camera: String,
+        camera_mode: String,
+        created_utc: Timestamp,
+    ) -> Self {
+        Self {
+            origin: Some(ORIGIN_RECORDED.to_owned()),
+            reader: Some(reader),
+            camera: Some(camera),
+            camera_mode: Some(camera_mode),
+            ..Self::new(None, None, created_utc)
         }
     }
 
@@ -91,6 +141,16 @@ impl Manifest {
                 "seed".into(),
                 i64::try_from(s).map_or_else(|_| s.to_string().into(), toml::Value::from),
             );
+        }
+        for (k, v) in [
+            ("origin", &self.origin),
+            ("reader", &self.reader),
+            ("camera", &self.camera),
+            ("camera_mode", &self.camera_mode),
+        ] {
+            if let Some(v) = v {
+                t.insert(k.into(), v.clone().into());
+            }
         }
         t.insert(
             "tagsight_version".into(),
@@ -252,6 +312,10 @@ impl Manifest {
             min_reader_version: u32::try_from(min_reader_version).unwrap_or(u32::MAX),
             scene: string("scene")?,
             seed,
+            origin: string("origin")?,
+            reader: string("reader")?,
+            camera: string("camera")?,
+            camera_mode: string("camera_mode")?,
             tagsight_version,
             created_utc,
         })
@@ -370,18 +434,46 @@ mod tests {
         ] {
             let m = Manifest::new(Some("a \"b\".toml".into()), Some(3), t);
             let text = m.to_toml();
-            assert!(text.starts_with("format_version = 1\n"), "{text}");
+            assert!(
+                text.starts_with("format_version = 2\nmin_reader_version = 1\n"),
+                "{text}"
+            );
             assert_eq!(parse(&text).unwrap(), m, "{text}");
         }
         let real = Manifest::new(None, None, 0);
         assert_eq!(parse(&real.to_toml()).unwrap(), real);
+        let recorded = Manifest::recorded(
+            "192.0.2.10:5084".into(),
+            "/dev/video0".into(),
+            "MJPG 640x480 at 30 fps".into(),
+            1_740_830_400_000_000_000,
+        );
+        let text = recorded.to_toml();
+        assert!(
+            text.contains("origin = \"recorded\"\nreader = \"192.0.2.10:5084\"\n"),
+            "{text}"
+        );
+        assert_eq!(parse(&text).unwrap(), recorded);
+    }
+
+    #[test]
+    fn a_format_1_manifest_still_reads_and_a_format_1_reader_reads_ours() {
+        // Format 1, as written before `record` existed.
+        let v1 = GOOD;
+        let m = parse(v1).unwrap();
+        assert_eq!((m.format_version, m.origin.as_deref()), (1, None));
+        // Ours says a format 1 reader may read it: the rule a format 1 build applies is
+        // min_reader_version <= 1, and it ignores keys it does not know in a newer format.
+        let ours = Manifest::recorded("r:5084".into(), "/dev/v".into(), "m".into(), 0);
+        assert_eq!(ours.min_reader_version, 1);
+        assert!(ours.format_version > 1);
     }
 
     #[test]
     fn a_newer_format_is_refused_unless_declared_readable() {
         let newer = GOOD.replace(
             "format_version = 1\nmin_reader_version = 1",
-            "format_version = 2\nmin_reader_version = 2",
+            "format_version = 3\nmin_reader_version = 3",
         );
         let e = parse(&newer).unwrap_err();
         assert!(
@@ -389,16 +481,16 @@ mod tests {
                 e,
                 ReplayError::UnsupportedFormat {
                     key: "min_reader_version",
-                    found: 2,
+                    found: 3,
                     ..
                 }
             ),
             "{e}"
         );
         assert!(e.to_string().contains("needs a newer tagsight"), "{e}");
-        // Version 2 that says version 1 readers can read it: accepted, its new key ignored.
-        let additive = GOOD.replace("format_version = 1", "format_version = 2") + "lens = \"x\"\n";
-        assert_eq!(parse(&additive).unwrap().format_version, 2);
+        // Version 3 that says version 1 readers can read it: accepted, its new key ignored.
+        let additive = GOOD.replace("format_version = 1", "format_version = 3") + "lens = \"x\"\n";
+        assert_eq!(parse(&additive).unwrap().format_version, 3);
     }
 
     #[test]
