@@ -289,10 +289,11 @@ pub async fn record(
     let mut session = match started {
         Ok(s) => s,
         Err(e) => {
+            // Nothing was recorded: leave no half session behind.
             drop(first);
             let _ = tap.finish();
             let _ = video.finish();
-            remove_video(&video_path, &csv_path);
+            remove_files(&[&video_path, &csv_path, &pcap_path, &manifest_path]);
             return Err(e);
         }
     };
@@ -360,7 +361,7 @@ pub async fn record(
     tap.finish().map_err(pcap_err(&pcap_path))?;
     if written.frames == 0 {
         tracing::warn!("the camera gave no frame: the session is RFID-only");
-        remove_video(&video_path, &csv_path);
+        remove_files(&[&video_path, &csv_path]);
     }
     stopped?;
     tracing::info!(
@@ -386,10 +387,10 @@ pub async fn record(
     })
 }
 
-/// Removes a video and `frames.csv` that hold no frame (a session without them is RFID-only;
-/// with an empty video it would not open).
-fn remove_video(video: &Path, csv: &Path) {
-    for p in [video, csv] {
+/// Removes files of a session that hold nothing (a video and `frames.csv` without frames: a
+/// session without them is RFID-only, with an empty video it would not open).
+fn remove_files(paths: &[&Path]) {
+    for p in paths {
         if let Err(e) = std::fs::remove_file(p) {
             if e.kind() != std::io::ErrorKind::NotFound {
                 tracing::warn!(path = %p.display(), error = %e, "cannot remove");

@@ -393,3 +393,70 @@ fn a_camera_that_does_not_exist_fails_naming_it() {
         "nothing is written for a camera that cannot be opened"
     );
 }
+
+#[test]
+fn a_camera_that_gives_no_frame_leaves_an_rfid_only_session() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("session");
+    let produced: Produced = Arc::default();
+    let done = Arc::new(Notify::new());
+    let mut first = Some(TestCamera {
+        format: PixelFormat::Mjpg,
+        script: VecDeque::new(),
+        vanish_at_end: false,
+        produced: Arc::clone(&produced),
+        done: Arc::clone(&done),
+    });
+    let opener: DeviceOpener = Box::new(move || {
+        first
+            .take()
+            .map(|c| Box::new(c) as Box<dyn FrameDevice>)
+            .ok_or_else(|| CameraError::Vanished {
+                device: "/dev/test-camera".into(),
+            })
+    });
+    let (summary, _) = run_recording(&out, PixelFormat::Mjpg, opener, done, 10);
+    assert_eq!(summary.frames, 0);
+    assert!(!out.join("video.avi").exists() && !out.join("frames.csv").exists());
+    let session = Session::open(&out).unwrap();
+    assert!(session.video().is_none());
+    assert!(session.reads().len() >= summary.tag_reads.len());
+    assert!(!summary.tag_reads.is_empty());
+}
+
+#[test]
+fn a_reader_that_cannot_be_reached_fails_and_leaves_no_half_session() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("session");
+    let mut first = Some(TestCamera {
+        format: PixelFormat::Mjpg,
+        script: script(0, 3, 0, T0),
+        vanish_at_end: false,
+        produced: Arc::default(),
+        done: Arc::new(Notify::new()),
+    });
+    let opener: DeviceOpener = Box::new(move || {
+        first
+            .take()
+            .map(|c| Box::new(c) as Box<dyn FrameDevice>)
+            .ok_or_else(|| CameraError::Vanished {
+                device: "/dev/test-camera".into(),
+            })
+    });
+    let rt = tokio::runtime::Runtime::new().unwrap();
+    // Port 1 on loopback: nothing listens, the connection is refused.
+    let e = rt
+        .block_on(record(
+            options("127.0.0.1:1", &out, PixelFormat::Mjpg),
+            opener,
+            std::future::pending(),
+        ))
+        .unwrap_err();
+    assert!(
+        matches!(e, tagsight::record::RecordError::Reader { .. }),
+        "{e}"
+    );
+    assert!(e.to_string().starts_with("reader 127.0.0.1:1: "), "{e}");
+    let left: Vec<_> = std::fs::read_dir(&out).unwrap().collect();
+    assert!(left.is_empty(), "{left:?}");
+}
