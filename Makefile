@@ -3,7 +3,7 @@
 # make deps   install the Debian packages the build and the tests need, only those missing
 # make demo   build, start the R420 emulator, run an inventory against it, print the reads
 # make test   deps, then format check, clippy (no warnings), the whole test suite
-# make bench  the decode benchmarks (criterion) and the sllurp baseline, same sitting
+# make bench  the decode and camera-conversion benchmarks (criterion) and the sllurp baseline
 # make fuzz   run each cargo-fuzz target for FUZZ_SECONDS (needs cargo-fuzz)
 
 SHELL := /bin/bash
@@ -42,6 +42,7 @@ demo: deps
 
 bench: deps
 	$(CARGO) bench -p llrp --bench decode
+	$(CARGO) bench --bench camera_convert
 	@python3 -c 'import sllurp' 2>/dev/null || pip install -q sllurp==3.0.5
 	python3 benches/sllurp_baseline.py
 
