@@ -7,7 +7,8 @@
 # make fuzz   run each cargo-fuzz target for FUZZ_SECONDS (needs cargo-fuzz)
 
 SHELL := /bin/bash
-DEBIAN_PACKAGES := pkg-config clang libclang-dev libopencv-dev tshark
+# linux-libc-dev: <linux/videodev2.h>, which the v4l crate binds at build time (bindgen).
+DEBIAN_PACKAGES := pkg-config clang libclang-dev libopencv-dev tshark linux-libc-dev
 SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 CARGO ?= cargo
 FUZZ_SECONDS ?= 60
