@@ -3,7 +3,7 @@
 # make deps   install the Debian packages the build and the tests need, only those missing
 # make demo   build, start the R420 emulator, run an inventory against it, print the reads
 # make test   deps, then format check, clippy (no warnings), the whole test suite
-# make bench  the decode benchmarks (criterion) and the sllurp baseline, same sitting
+# make bench  the decode and camera-conversion benchmarks (criterion) and the sllurp baseline
 # make fuzz   run each cargo-fuzz target for FUZZ_SECONDS (needs cargo-fuzz)
 # make install  build the release binary and install it with the systemd unit, the sysusers and
 #             tmpfiles files and the example configuration (PREFIX, DESTDIR, SYSCONFDIR aware;
@@ -11,7 +11,8 @@
 # make uninstall  remove what install put in place, except the configuration
 
 SHELL := /bin/bash
-DEBIAN_PACKAGES := pkg-config clang libclang-dev libopencv-dev tshark
+# linux-libc-dev: <linux/videodev2.h>, which the v4l crate binds at build time (bindgen).
+DEBIAN_PACKAGES := pkg-config clang libclang-dev libopencv-dev tshark linux-libc-dev
 SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 CARGO ?= cargo
 FUZZ_SECONDS ?= 60
@@ -61,6 +62,7 @@ demo: deps
 
 bench: deps
 	$(CARGO) bench -p llrp --bench decode
+	$(CARGO) bench --bench camera_convert
 	@python3 -c 'import sllurp' 2>/dev/null || pip install -q sllurp==3.0.5
 	python3 benches/sllurp_baseline.py
 

@@ -6,7 +6,9 @@ use std::process::ExitCode;
 
 use anyhow::Context;
 use clap::{Parser, Subcommand};
-use tagsight::cli::{check_config, decode, emulate, inventory, replay, run as daemon, simulate};
+use tagsight::cli::{
+    check_config, decode, emulate, inventory, record, replay, run as daemon, simulate,
+};
 use tracing_subscriber::EnvFilter;
 
 /// Fuses an Impinj R420 RFID reader (LLRP) with a camera.
@@ -36,6 +38,9 @@ enum Command {
     /// Simulate a scene into a session directory: reader.pcap, video.avi, frames.csv,
     /// truth.json, manifest.toml.
     Simulate(simulate::SimulateArgs),
+    /// Record a live reader and camera into a session directory: reader.pcap, video.avi,
+    /// frames.csv, manifest.toml (what `replay` reads).
+    Record(record::RecordArgs),
 }
 
 impl Command {
@@ -78,6 +83,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Replay(args) => runtime()?.block_on(replay::run(args))?,
         Command::Run(args) => runtime()?.block_on(daemon::run(args))?,
         Command::Simulate(args) => runtime()?.block_on(simulate::run(args))?,
+        Command::Record(args) => runtime()?.block_on(record::run(args))?,
     }
     Ok(())
 }
