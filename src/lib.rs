@@ -9,6 +9,8 @@
 //!   positions, orientations, synced reads, status).
 //! - [`source`]: where reads and frames come from; today [`source::replay`], a recorded or
 //!   simulated session directory on virtual time.
+//! - [`sync`]: reads and frames on one host timeline: the reader clock offset, and per frame
+//!   the nearest read of each (EPC, antenna) (thesis Eq. 3.37).
 //! - [`sim`]: the scene simulator.
 //! - [`cli`]: the subcommands of the `tagsight` binary (`emulate`, `inventory`, `decode`,
 //!   `replay`): their arguments and implementations. `src/main.rs` only parses and dispatches.
@@ -18,3 +20,4 @@ pub mod model;
 pub mod results;
 pub mod sim;
 pub mod source;
+pub mod sync;
