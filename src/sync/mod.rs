@@ -52,7 +52,10 @@
 //! it: some PerFrame task covering the stream has released a frame past the midpoint between
 //! this read and the stream's previous one (so this read was nearer to it) and within the
 //! horizon of it. Late reads are counted once each, never dropped silently; they still serve
-//! frames that are pending.
+//! frames that are pending. A stream's first read (or first after it was forgotten) is never
+//! late: no frame could have waited for a stream not seen yet. The rule looks at each stream
+//! alone; under the same-channel rule a read can also matter to a released frame through
+//! the pairing, which this count does not see.
 //!
 //! # Memory
 //! Per stream, only reads a pending or future frame can still use are kept: from the oldest
@@ -480,7 +483,7 @@ impl Synchronizer {
             return;
         }
         // Late: a released frame past the midpoint to the previous read (and within the
-        // horizon) would have had this read instead.
+        // horizon) would have had this read instead (see the module docs).
         let pos = stream.reads.partition_point(|r| r.utc_ns <= t);
         let prev = pos
             .checked_sub(1)
@@ -492,8 +495,10 @@ impl Synchronizer {
                 .get(k)
                 .and_then(|task| task.last_released)
                 .is_some_and(|lr| {
+                    // A stream's first read is never late: no frame could wait for a stream
+                    // nobody had seen yet.
                     let past_mid =
-                        prev.is_none_or(|p| 2 * i128::from(lr) > i128::from(p) + i128::from(t));
+                        prev.is_some_and(|p| 2 * i128::from(lr) > i128::from(p) + i128::from(t));
                     past_mid && lr.abs_diff(t) <= horizon.unsigned_abs()
                 })
         });
@@ -511,11 +516,12 @@ impl Synchronizer {
         stream.newest_ns = stream.newest_ns.max(t);
         if stream.reads.len() > self.settings.max_reads_per_stream {
             stream.reads.pop_front();
-            self.counters.stored_reads -= 1;
+            self.counters.stored_reads = self.counters.stored_reads.saturating_sub(1);
             self.counters.history_overflow += 1;
         }
         if let Some(keep) = keep {
-            self.counters.stored_reads -= prune(&mut stream.reads, keep) as u64;
+            let gone = prune(&mut stream.reads, keep) as u64;
+            self.counters.stored_reads = self.counters.stored_reads.saturating_sub(gone);
         }
         // Frames blocked on this stream may be complete now.
         let newest = stream.newest_ns;
@@ -566,7 +572,7 @@ impl Synchronizer {
                 None
             };
             if let Some(oldest) = overflow {
-                self.counters.pending_frames -= 1;
+                self.counters.pending_frames = self.counters.pending_frames.saturating_sub(1);
                 self.release(k, oldest, Release::Overflow, out);
             }
             self.drain(k, out);
@@ -587,7 +593,7 @@ impl Synchronizer {
     pub fn flush(&mut self, out: &mut Vec<(usize, SyncedSample)>) {
         for k in 0..self.tasks.len() {
             while let Some(p) = self.tasks.get_mut(k).and_then(|t| t.queue.pop_front()) {
-                self.counters.pending_frames -= 1;
+                self.counters.pending_frames = self.counters.pending_frames.saturating_sub(1);
                 self.release(k, p, Release::Flush, out);
             }
         }
@@ -710,7 +716,7 @@ impl Synchronizer {
                 return;
             };
             if let Some(p) = task.queue.pop_front() {
-                self.counters.pending_frames -= 1;
+                self.counters.pending_frames = self.counters.pending_frames.saturating_sub(1);
                 self.release(k, p, reason, out);
             }
         }

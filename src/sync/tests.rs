@@ -399,6 +399,9 @@ fn a_read_that_comes_after_its_frame_went_out_is_late() {
     // b's next read, 200 ms after the frame: the frame was better served by b's read at T0.
     sync.push_read(&read(b, 1, 1, T0 + 300 * MS), T0 + 300 * MS, &mut out);
     assert_eq!(sync.counters().late_reads, 1);
+    // A tag never seen before, read 10 ms after the frame: no frame could wait for it.
+    sync.push_read(&read(epc(9), 1, 1, t_c + 10 * MS), T0 + 310 * MS, &mut out);
+    assert_eq!(sync.counters().late_reads, 1);
     // The released sample had what was there: both reads at T0.
     let times: Vec<_> = out[0].1.reads.iter().map(|m| m.utc_ns).collect();
     assert_eq!(times, [T0, T0]);
@@ -699,4 +702,113 @@ fn every_read_only_streams_are_forgotten_too() {
     // 5 s of tags, each read once: only those of the last ~2.25 s (+ GC period) are tracked.
     let streams = sync.counters().streams;
     assert!((1..=35).contains(&streams), "{streams} streams tracked");
+}
+
+mod hostile_input {
+    use super::*;
+    use proptest::prelude::*;
+
+    #[derive(Debug, Clone)]
+    enum Op {
+        Read {
+            tag: u32,
+            antenna: Option<u16>,
+            channel: Option<u16>,
+            first_seen_us: Option<u64>,
+            arrival: i64,
+        },
+        Frame(i64),
+        Advance(i64),
+    }
+
+    fn any_time() -> impl Strategy<Value = i64> {
+        prop_oneof![
+            Just(i64::MIN),
+            Just(i64::MAX),
+            Just(0i64),
+            (T0..T0 + 5 * S),
+            any::<i64>(),
+        ]
+    }
+
+    fn op() -> impl Strategy<Value = Op> {
+        prop_oneof![
+            6 => (
+                0u32..6,
+                prop::option::of(0u16..4),
+                prop::option::of(0u16..4),
+                prop::option::of(prop_oneof![
+                    Just(u64::MAX),
+                    Just(0u64),
+                    ((T0 / US) as u64..((T0 + 5 * S) / US) as u64),
+                    any::<u64>(),
+                ]),
+                any_time(),
+            )
+                .prop_map(|(tag, antenna, channel, first_seen_us, arrival)| Op::Read {
+                    tag,
+                    antenna,
+                    channel,
+                    first_seen_us,
+                    arrival,
+                }),
+            2 => any_time().prop_map(Op::Frame),
+            2 => any_time().prop_map(Op::Advance),
+        ]
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig { cases: 128, ..ProptestConfig::default() })]
+
+        /// Any order, any times (extremes included): no panic, and each PerFrame task
+        /// releases every frame exactly once, in its time order or counted as out of order.
+        #[test]
+        fn every_frame_goes_out_once_per_task(ops in prop::collection::vec(op(), 0..200)) {
+            let settings = SyncSettings {
+                max_pending_frames: 8,
+                max_reads_per_stream: 16,
+                max_streams: 10,
+                ..SyncSettings::default()
+            };
+            let subs = vec![per_frame(true), every_read(), per_frame(false)];
+            let mut sync = Synchronizer::new(settings, subs);
+            let mut out = Vec::new();
+            let mut frames = 0u64;
+            for o in &ops {
+                match o {
+                    Op::Read { tag, antenna, channel, first_seen_us, arrival } => {
+                        let mut r = read(epc(*tag), 1, 1, 0);
+                        r.antenna = *antenna;
+                        r.channel_index = *channel;
+                        r.first_seen_utc_us = *first_seen_us;
+                        sync.push_read(&r, *arrival, &mut out);
+                    }
+                    Op::Frame(t) => {
+                        sync.push_frame(frame(frames, *t), &mut out);
+                        frames += 1;
+                    }
+                    Op::Advance(t) => sync.advance(*t, &mut out),
+                }
+            }
+            sync.flush(&mut out);
+            for task in [0usize, 2] {
+                let mut got: Vec<u64> = out
+                    .iter()
+                    .filter(|(k, _)| *k == task)
+                    .map(|(_, s)| s.frame.as_ref().unwrap().index)
+                    .collect();
+                got.sort_unstable();
+                prop_assert_eq!(got, (0..frames).collect::<Vec<_>>());
+            }
+            let c = sync.counters();
+            prop_assert_eq!(c.pending_frames, 0);
+            prop_assert_eq!(
+                c.released_complete + c.released_by_timeout + c.released_at_flush
+                    + c.pending_overflow + c.frames_out_of_order,
+                2 * frames
+            );
+            let kept: u64 = c.stored_reads;
+            prop_assert!(kept <= 10 * 16);
+        }
+    }
 }
