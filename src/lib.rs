@@ -12,6 +12,8 @@
 //!   positions, orientations, synced reads, status).
 //! - [`source`]: where reads and frames come from: [`source::replay`], a recorded or
 //!   simulated session directory on virtual time, and [`source::camera`], a V4L2 camera.
+//! - [`sync`]: reads and frames on one host timeline: the reader clock offset, and per frame
+//!   the nearest read of each (EPC, antenna) (thesis Eq. 3.37).
 //! - [`sim`]: the scene simulator.
 //! - [`record`]: a live reader and camera into a session directory (`tagsight record`).
 //! - [`cli`]: the subcommands of the `tagsight` binary (`emulate`, `inventory`, `decode`,
@@ -26,3 +28,4 @@ pub mod record;
 pub mod results;
 pub mod sim;
 pub mod source;
+pub mod sync;
