@@ -7,6 +7,8 @@
 //!   [`model::Frame`], [`model::Timestamp`].
 //! - [`results`]: what the tasks produce and the publisher sends (identities, trajectories,
 //!   positions, orientations, synced reads, status).
+//! - [`publish`]: the iceoryx2 services the results go out on, their `#[repr(C)]` payloads,
+//!   the publisher thread and a decoding subscriber (`docs/IPC.md`).
 //! - [`source`]: where reads and frames come from; today [`source::replay`], a recorded or
 //!   simulated session directory on virtual time.
 //! - [`sim`]: the scene simulator.
@@ -15,6 +17,7 @@
 
 pub mod cli;
 pub mod model;
+pub mod publish;
 pub mod results;
 pub mod sim;
 pub mod source;
