@@ -6,6 +6,7 @@
 //! - [`decode`]: a raw LLRP byte stream or a pcap/pcapng of LLRP traffic, as JSON lines.
 //! - [`simulate`]: a scene turned into a session directory (pcap, video, truth).
 //! - [`replay`]: a session directory replayed on virtual time, summarised as JSON.
+//! - [`subscribe`]: one of the daemon's iceoryx2 services, one JSON line per sample.
 //!
 //! Data goes to stdout, one record a line; logs and diagnostics go to stderr.
 
@@ -16,6 +17,7 @@ pub mod output;
 pub mod replay;
 mod signal;
 pub mod simulate;
+pub mod subscribe;
 
 use std::path::PathBuf;
 
@@ -84,6 +86,21 @@ pub enum CliError {
     /// The signal handlers could not be installed.
     #[error("installing signal handlers: {0}")]
     Signal(std::io::Error),
+    /// Publishing or subscribing over iceoryx2 failed (the message names the service).
+    #[error(transparent)]
+    Publish(#[from] crate::publish::PublishError),
+    /// `subscribe --count N --timeout SECS` saw fewer than N samples in time.
+    #[error("{service}: {received} of {wanted} samples within {secs} s")]
+    SubscribeTimeout {
+        /// The full service name.
+        service: String,
+        /// Samples received.
+        received: u64,
+        /// `--count`.
+        wanted: u64,
+        /// `--timeout`.
+        secs: f64,
+    },
     /// A second SIGINT/SIGTERM arrived during the clean stop.
     #[error("interrupted again during the clean stop; exiting at once")]
     Interrupted,

@@ -519,7 +519,8 @@ const _: () = {
     assert!(s::<TaskHealthPayload>() == 2 + 1 + 1 + 4 + 4 * 8);
     assert!(s::<StatusPayload>() == 24 + 3 * 8 + 8 * MAX_ANTENNAS + 4 * 8 + 3 + 5 + 40 * MAX_TASKS);
     assert!(core::mem::align_of::<StatusPayload>() == 8);
-    assert!(EPC_CAPACITY <= u8::MAX as usize && MAX_TASKS <= u8::MAX as usize);
+    assert!(EPC_CAPACITY <= u8::MAX as usize);
+    assert!(MAX_TASKS <= u8::MAX as usize);
 };
 
 /// A result could not be turned into a payload.
@@ -1515,9 +1516,11 @@ mod tests {
 
     #[test]
     fn trajectory_count_over_capacity_is_rejected() {
-        let mut p = TrajectoryPayload::default();
-        p.header = header(PayloadKind::Trajectory, 0, 0, 0);
-        p.count = 65;
+        let p = TrajectoryPayload {
+            header: header(PayloadKind::Trajectory, 0, 0, 0),
+            count: 65,
+            ..TrajectoryPayload::default()
+        };
         assert_eq!(
             decode_trajectory(&p).unwrap_err().to_string(),
             "count is 65, at most 64"

@@ -223,13 +223,13 @@ fn run(
 /// become a flood of log lines. The counters carry the exact numbers.
 fn log_sparsely(previous: u64, e: &PublishError) {
     let n = previous.saturating_add(1);
-    if n == 1 || (n % 10 == 0 && is_power_of_ten(n)) {
+    if is_power_of_ten(n) {
         tracing::warn!(count = n, "not published: {e}");
     }
 }
 
 fn is_power_of_ten(mut n: u64) -> bool {
-    while n >= 10 && n % 10 == 0 {
+    while n >= 10 && n.is_multiple_of(10) {
         n /= 10;
     }
     n == 1
@@ -299,9 +299,7 @@ mod tests {
 
     #[test]
     fn sparse_logging_picks_powers_of_ten() {
-        let logged: Vec<u64> = (1..=10_000)
-            .filter(|n| *n == 1 || (n % 10 == 0 && is_power_of_ten(*n)))
-            .collect();
+        let logged: Vec<u64> = (0..=10_000).filter(|n| is_power_of_ten(*n)).collect();
         assert_eq!(logged, [1, 10, 100, 1000, 10_000]);
     }
 
