@@ -1,6 +1,7 @@
 # tagsight: the two commands a newcomer needs are `make demo` and `make test`.
 #
-# make deps   install the Debian packages the build and the tests need, only those missing
+# make deps   install the Debian packages the build and the tests need, only those missing,
+#             and the Python iceoryx2 bindings (pip, non-fatal when offline)
 # make demo   build, start the R420 emulator, run an inventory against it, print the reads
 # make test   deps, then format check, clippy (no warnings), the whole test suite
 # make bench  the decode benchmarks (criterion) and the sllurp baseline, same sitting
@@ -12,6 +13,9 @@ SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 CARGO ?= cargo
 FUZZ_SECONDS ?= 60
 DEMO_ADDR ?= 127.0.0.1:15084
+# Must equal the iceoryx2 crate's version in Cargo.toml (docs/IPC.md).
+ICEORYX2_VERSION := 0.10.0
+PIP_FLAGS ?= --disable-pip-version-check
 
 .PHONY: deps demo test bench fuzz clean
 
@@ -24,6 +28,11 @@ deps:
 	  echo "wireshark-common wireshark-common/install-setuid boolean false" | $(SUDO) debconf-set-selections && \
 	  $(SUDO) env DEBIAN_FRONTEND=noninteractive apt-get install -y -q --no-install-recommends $$missing; \
 	fi
+	@# The Python iceoryx2 bindings, same release as the Rust crate: tests/publish.rs runs
+	@# examples/subscribe.py with them (and skips, saying why, when they are missing).
+	@python3 -c 'import importlib.metadata as m, sys; sys.exit(m.version("iceoryx2") != "$(ICEORYX2_VERSION)")' 2>/dev/null || \
+	  python3 -m pip install -q $(PIP_FLAGS) iceoryx2==$(ICEORYX2_VERSION) 2>/dev/null || \
+	  echo "note: pip install iceoryx2==$(ICEORYX2_VERSION) failed; the Python interop test will be skipped"
 
 test: deps
 	$(CARGO) fmt --all -- --check

@@ -776,12 +776,11 @@ impl Drop for Reader {
     }
 }
 
-fn python_has_iceoryx2() -> Result<(), String> {
-    match Command::new("python3")
-        .args(["-c", "import iceoryx2"])
-        .output()
-    {
-        Ok(o) if o.status.success() => Ok(()),
+/// `Ok(version)` of the importable Python iceoryx2 package, or why there is none.
+fn python_iceoryx2() -> Result<String, String> {
+    let script = "import iceoryx2, importlib.metadata as m; print(m.version('iceoryx2'))";
+    match Command::new("python3").args(["-c", script]).output() {
+        Ok(o) if o.status.success() => Ok(String::from_utf8_lossy(&o.stdout).trim().to_owned()),
         Ok(o) => Err(String::from_utf8_lossy(&o.stderr).trim().to_owned()),
         Err(e) => Err(format!("python3: {e}")),
     }
@@ -798,9 +797,17 @@ fn by_service(lines: Vec<Value>) -> std::collections::BTreeMap<String, Vec<Value
 
 #[test]
 fn the_python_example_reads_every_service_field_for_field() {
-    if let Err(why) = python_has_iceoryx2() {
-        eprintln!("SKIPPED: python3 cannot import iceoryx2 ({why}); `make deps` installs it");
-        return;
+    match python_iceoryx2() {
+        Err(why) => {
+            eprintln!("SKIPPED: python3 cannot import iceoryx2 ({why}); `make deps` installs it");
+            return;
+        }
+        // Another release cannot open our services (VersionMismatch): say so plainly.
+        Ok(v) => assert_eq!(
+            v,
+            tagsight::publish::ICEORYX2_VERSION,
+            "the Python iceoryx2 must be the Rust crate's release; `make deps` installs it"
+        ),
     }
     let prefix = prefix("python");
     let (handle, join) = PublisherThread::spawn(settings(&prefix)).expect("thread");

@@ -240,6 +240,19 @@ mod tests {
     }
 
     #[test]
+    fn the_pinned_iceoryx2_version_is_the_same_everywhere() {
+        let cargo = include_str!("../../Cargo.toml");
+        assert!(
+            cargo.contains(&format!("iceoryx2 = \"={ICEORYX2_VERSION}\"")),
+            "Cargo.toml pins another iceoryx2"
+        );
+        let make = include_str!("../../Makefile");
+        assert!(make.contains(&format!("ICEORYX2_VERSION := {ICEORYX2_VERSION}")));
+        let python = include_str!("../../examples/subscribe.py");
+        assert!(python.contains(&format!("pip install iceoryx2=={ICEORYX2_VERSION}")));
+    }
+
+    #[test]
     fn default_settings_are_usable() {
         assert_eq!(PublishSettings::default().problems(), Vec::<String>::new());
     }

@@ -1713,3 +1713,366 @@ mod tests {
         assert_eq!(PayloadKind::from_service("nope"), None);
     }
 }
+
+/// `docs/IPC.md` against the code: every table's offsets, sizes and types, the struct sizes
+/// and alignments, the service and kind tables. The doc is compiled in, so it cannot rot.
+#[cfg(test)]
+mod doc_tests {
+    use super::*;
+    use core::mem::{align_of, offset_of, size_of, size_of_val};
+
+    const IPC_MD: &str = include_str!("../../docs/IPC.md");
+
+    #[derive(Debug, PartialEq, Eq)]
+    struct Row {
+        offset: usize,
+        size: usize,
+        ty: String,
+        field: String,
+    }
+
+    struct Layout {
+        doc_name: &'static str,
+        size: usize,
+        align: usize,
+        rows: Vec<Row>,
+    }
+
+    /// The code's layout of `$t`, field by field, with the type each field must be documented as.
+    macro_rules! layout {
+        ($doc:literal, $t:ty { $($f:ident : $ty:literal),* $(,)? }) => {{
+            let d = <$t>::default();
+            Layout {
+                doc_name: $doc,
+                size: size_of::<$t>(),
+                align: align_of::<$t>(),
+                rows: vec![$(Row {
+                    offset: offset_of!($t, $f),
+                    size: size_of_val(&d.$f),
+                    ty: $ty.to_owned(),
+                    field: stringify!($f).to_owned(),
+                }),*],
+            }
+        }};
+    }
+
+    fn layouts() -> Vec<Layout> {
+        vec![
+            layout!(
+                "Header",
+                Header {
+                    layout_version: "u16",
+                    kind: "u16",
+                    task: "u16",
+                    reserved: "u8[2]",
+                    sequence: "u64",
+                    utc_ns: "i64",
+                }
+            ),
+            layout!(
+                "Epc",
+                EpcBytes {
+                    len: "u8",
+                    reserved: "u8",
+                    bytes: "u8[62]"
+                }
+            ),
+            layout!(
+                "Box",
+                BoxPayload {
+                    x: "f32",
+                    y: "f32",
+                    w: "f32",
+                    h: "f32"
+                }
+            ),
+            layout!(
+                "TrajectoryPoint",
+                TrajectoryPointPayload {
+                    utc_ns: "i64",
+                    position_m: "f64[3]",
+                    bbox: "Box",
+                }
+            ),
+            layout!(
+                "TaskHealth",
+                TaskHealthPayload {
+                    task: "u16",
+                    kind: "u8",
+                    state: "u8",
+                    reserved: "u8[4]",
+                    samples: "u64",
+                    lag_drops: "u64",
+                    results: "u64",
+                    restarts: "u64",
+                }
+            ),
+            layout!(
+                "TagsightReadV1",
+                ReadPayload {
+                    header: "Header",
+                    epc: "Epc",
+                    present: "u16",
+                    antenna: "u16",
+                    channel_index: "u16",
+                    tag_seen_count: "u16",
+                    frequency_hz: "u32",
+                    rospec_id: "u32",
+                    phase_rad: "f64",
+                    rssi_dbm: "f64",
+                    doppler_hz: "f64",
+                    first_seen_utc_us: "u64",
+                }
+            ),
+            layout!(
+                "TagsightIdentityV1",
+                IdentityPayload {
+                    header: "Header",
+                    epc: "Epc",
+                    bbox: "Box",
+                    in_roi: "u8",
+                    reserved: "u8[7]",
+                    score: "f64",
+                }
+            ),
+            layout!(
+                "TagsightTrajectoryV1",
+                TrajectoryPayload {
+                    header: "Header",
+                    epc: "Epc",
+                    count: "u32",
+                    dropped_points: "u32",
+                    points: "TrajectoryPoint[64]",
+                }
+            ),
+            layout!(
+                "TagsightPositionV1",
+                PositionPayload {
+                    header: "Header",
+                    epc: "Epc",
+                    position_m: "f64[3]",
+                    hdop: "f64",
+                }
+            ),
+            layout!(
+                "TagsightOrientationV1",
+                OrientationPayload {
+                    header: "Header",
+                    epc_a: "Epc",
+                    epc_b: "Epc",
+                    azimuth_rad: "f64",
+                    elevation_rad: "f64",
+                    confidence: "f64",
+                }
+            ),
+            layout!(
+                "TagsightStatusV1",
+                StatusPayload {
+                    header: "Header",
+                    uptime_ns: "i64",
+                    clock_offset_ns: "i64",
+                    frames_per_s: "f64",
+                    reads_per_s: "f64[8]",
+                    reads_dropped: "u64",
+                    frames_dropped: "u64",
+                    late_reads: "u64",
+                    source_restarts: "u64",
+                    antenna_count: "u8",
+                    task_count: "u8",
+                    flags: "u8",
+                    reserved: "u8[5]",
+                    tasks: "TaskHealth[16]",
+                }
+            ),
+        ]
+    }
+
+    /// The number right before `word` in `line` ("136 bytes" -> 136).
+    fn number_before(line: &str, word: &str) -> usize {
+        let at = line
+            .find(word)
+            .unwrap_or_else(|| panic!("no {word:?} in {line:?}"));
+        let digits: String = line[..at]
+            .trim_end()
+            .chars()
+            .rev()
+            .take_while(char::is_ascii_digit)
+            .collect::<Vec<_>>()
+            .into_iter()
+            .rev()
+            .collect();
+        digits
+            .parse()
+            .unwrap_or_else(|_| panic!("no number before {word:?} in {line:?}"))
+    }
+
+    /// The size, alignment and rows documented under the heading "### `name`".
+    fn documented(name: &str) -> (usize, usize, Vec<Row>) {
+        let heading = format!("### `{name}`");
+        let lines: Vec<&str> = IPC_MD.lines().collect();
+        let at = lines
+            .iter()
+            .position(|l| l.starts_with(&heading))
+            .unwrap_or_else(|| panic!("IPC.md has no heading {heading:?}"));
+        let head = lines[at];
+        let size = number_before(head, " bytes");
+        let align = head
+            .rsplit("alignment ")
+            .next()
+            .and_then(|s| s.trim().parse().ok())
+            .unwrap_or_else(|| panic!("no alignment in {head:?}"));
+        let table: Vec<&str> = lines[at + 1..]
+            .iter()
+            .skip_while(|l| !l.starts_with('|'))
+            .take_while(|l| l.starts_with('|'))
+            .copied()
+            .collect();
+        assert!(table.len() > 2, "{name}: no table");
+        assert_eq!(
+            table[0].split('|').map(str::trim).collect::<Vec<_>>(),
+            ["", "offset", "size", "type", "field", "unit", "meaning", ""],
+            "{name}: columns"
+        );
+        let rows = table[2..]
+            .iter()
+            .map(|l| {
+                let c: Vec<&str> = l.split('|').map(str::trim).collect();
+                assert_eq!(c.len(), 8, "{name}: row {l:?}");
+                Row {
+                    offset: c[1].parse().unwrap_or_else(|_| panic!("offset in {l:?}")),
+                    size: c[2].parse().unwrap_or_else(|_| panic!("size in {l:?}")),
+                    ty: c[3].to_owned(),
+                    field: c[4].to_owned(),
+                }
+            })
+            .collect();
+        (size, align, rows)
+    }
+
+    #[test]
+    fn layout_matches_docs() {
+        for l in layouts() {
+            let (size, align, rows) = documented(l.doc_name);
+            assert_eq!(
+                (size, align),
+                (l.size, l.align),
+                "{}: size, alignment",
+                l.doc_name
+            );
+            assert_eq!(rows, l.rows, "{}: fields", l.doc_name);
+            // The code's rows tile the struct: nothing undocumented, no implicit padding.
+            let mut end = 0;
+            for r in &l.rows {
+                assert_eq!(r.offset, end, "{}.{} follows a gap", l.doc_name, r.field);
+                end = r.offset + r.size;
+            }
+            assert_eq!(end, l.size, "{}: bytes after the last field", l.doc_name);
+        }
+    }
+
+    #[test]
+    fn service_and_kind_tables_match_the_code() {
+        let sizes = [
+            (
+                PayloadKind::Read,
+                size_of::<ReadPayload>(),
+                align_of::<ReadPayload>(),
+            ),
+            (
+                PayloadKind::Identity,
+                size_of::<IdentityPayload>(),
+                align_of::<IdentityPayload>(),
+            ),
+            (
+                PayloadKind::Trajectory,
+                size_of::<TrajectoryPayload>(),
+                align_of::<TrajectoryPayload>(),
+            ),
+            (
+                PayloadKind::Position,
+                size_of::<PositionPayload>(),
+                align_of::<PositionPayload>(),
+            ),
+            (
+                PayloadKind::Orientation,
+                size_of::<OrientationPayload>(),
+                align_of::<OrientationPayload>(),
+            ),
+            (
+                PayloadKind::Status,
+                size_of::<StatusPayload>(),
+                align_of::<StatusPayload>(),
+            ),
+        ];
+        for (k, size, align) in sizes {
+            let service = format!(
+                "| `{}` | `{}` | {size} | {align} |",
+                super::super::service_name(super::super::DEFAULT_PREFIX, k),
+                k.type_name()
+            );
+            assert!(
+                IPC_MD.contains(&service),
+                "IPC.md lacks the row {service:?}"
+            );
+            let kind = format!("| {} | `{}` | `{}` |", k as u16, k.type_name(), k.service());
+            assert!(IPC_MD.contains(&kind), "IPC.md lacks the row {kind:?}");
+        }
+        assert!(IPC_MD.contains(&format!(
+            "[iceoryx2](https://iceoryx.io) **{}**",
+            super::super::ICEORYX2_VERSION
+        )));
+        assert!(IPC_MD.contains(&format!("| layout version | **{LAYOUT_VERSION}**")));
+        use read_present as r;
+        for (bit, field) in [
+            (r::ANTENNA, "antenna"),
+            (r::CHANNEL_INDEX, "channel_index"),
+            (r::FREQUENCY_HZ, "frequency_hz"),
+            (r::PHASE_RAD, "phase_rad"),
+            (r::RSSI_DBM, "rssi_dbm"),
+            (r::DOPPLER_HZ, "doppler_hz"),
+            (r::FIRST_SEEN_UTC_US, "first_seen_utc_us"),
+            (r::ROSPEC_ID, "rospec_id"),
+            (r::TAG_SEEN_COUNT, "tag_seen_count"),
+        ] {
+            let row = format!("| {} | 0x{bit:03x} | {field} |", bit.trailing_zeros());
+            assert!(
+                IPC_MD.contains(&row),
+                "IPC.md lacks the present bit row {row:?}"
+            );
+        }
+        use status_flags as f;
+        for (bit, name) in [
+            (f::READER_CONNECTED, "READER_CONNECTED"),
+            (f::CAMERA_UP, "CAMERA_UP"),
+            (f::CLOCK_OFFSET_VALID, "CLOCK_OFFSET_VALID"),
+            (f::ANTENNAS_TRUNCATED, "ANTENNAS_TRUNCATED"),
+            (f::TASKS_TRUNCATED, "TASKS_TRUNCATED"),
+        ] {
+            let row = format!("| {} | 0x{bit:02x} | {name} |", bit.trailing_zeros());
+            assert!(
+                IPC_MD.contains(&row),
+                "IPC.md lacks the status flag row {row:?}"
+            );
+        }
+        for k in TaskKind::ALL {
+            let row = format!("| {} | {} |", k as u8, k.name());
+            assert!(
+                IPC_MD.contains(&row),
+                "IPC.md lacks the task kind row {row:?}"
+            );
+        }
+        for s in [
+            TaskState::Starting,
+            TaskState::Running,
+            TaskState::Waiting,
+            TaskState::Restarting,
+            TaskState::Stopped,
+        ] {
+            let row = format!("| {} | {} |", task_state_number(s), task_state_name(s));
+            assert!(
+                IPC_MD.contains(&row),
+                "IPC.md lacks the task state row {row:?}"
+            );
+        }
+    }
+}
