@@ -14,6 +14,8 @@
 //!   simulated session directory on virtual time, and [`source::camera`], a V4L2 camera.
 //! - [`sync`]: reads and frames on one host timeline: the reader clock offset, and per frame
 //!   the nearest read of each (EPC, antenna) (thesis Eq. 3.37).
+//! - [`publish`]: the iceoryx2 services the results go out on, their `#[repr(C)]` payloads,
+//!   the publisher thread and a decoding subscriber (`docs/IPC.md`).
 //! - [`sim`]: the scene simulator.
 //! - [`record`]: a live reader and camera into a session directory (`tagsight record`).
 //! - [`cli`]: the subcommands of the `tagsight` binary (`emulate`, `inventory`, `decode`,
@@ -24,6 +26,7 @@ pub mod cli;
 pub mod config;
 pub mod daemon;
 pub mod model;
+pub mod publish;
 pub mod record;
 pub mod results;
 pub mod sim;

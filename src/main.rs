@@ -7,7 +7,7 @@ use std::process::ExitCode;
 use anyhow::Context;
 use clap::{Parser, Subcommand};
 use tagsight::cli::{
-    check_config, decode, emulate, inventory, record, replay, run as daemon, simulate,
+    check_config, decode, emulate, inventory, record, replay, run as daemon, simulate, subscribe,
 };
 use tracing_subscriber::EnvFilter;
 
@@ -41,6 +41,9 @@ enum Command {
     /// Record a live reader and camera into a session directory: reader.pcap, video.avi,
     /// frames.csv, manifest.toml (what `replay` reads).
     Record(record::RecordArgs),
+    /// Print one JSON line per sample of one of the daemon's iceoryx2 services, until
+    /// --count samples, --timeout, or SIGINT/SIGTERM.
+    Subscribe(subscribe::SubscribeArgs),
 }
 
 impl Command {
@@ -84,6 +87,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Run(args) => runtime()?.block_on(daemon::run(args))?,
         Command::Simulate(args) => runtime()?.block_on(simulate::run(args))?,
         Command::Record(args) => runtime()?.block_on(record::run(args))?,
+        Command::Subscribe(args) => subscribe::run(&args)?,
     }
     Ok(())
 }

@@ -91,11 +91,7 @@ pub async fn run(args: RunArgs) -> Result<(), CliError> {
 ///
 /// # Errors
 /// See [`run`].
-pub async fn serve(
-    cfg: Config,
-    config_path: &Path,
-    input: Input,
-) -> Result<RunSummary, CliError> {
+pub async fn serve(cfg: Config, config_path: &Path, input: Input) -> Result<RunSummary, CliError> {
     let mut shutdown = Shutdown::new().map_err(CliError::Signal)?;
     let mut hangup = hangup().map_err(CliError::Signal)?;
     let clock: Arc<dyn llrp::clock::Clock> = Arc::new(llrp::clock::SystemClock);
@@ -103,8 +99,10 @@ pub async fn serve(
 
     let (publish, publisher) = PublisherThread::spawn(publish_settings(&cfg))
         .map_err(|e| CliError::Daemon(format!("starting the publisher: {e}")))?;
-    let tasks = app::task_specs(&cfg, |_| Box::new(PublishSink::new(publish.clone(), lossless)))
-        .map_err(|e| CliError::Daemon(e.to_string()))?;
+    let tasks = app::task_specs(&cfg, |_| {
+        Box::new(PublishSink::new(publish.clone(), lossless))
+    })
+    .map_err(|e| CliError::Daemon(e.to_string()))?;
     let graph = Graph::start(GraphSpec {
         delivery: if lossless {
             Delivery::Lossless
@@ -219,7 +217,11 @@ pub async fn serve(
             replay_result = Some(fed.map_err(CliError::Replay));
         }
     }
-    let task_counters: Vec<_> = graph.tasks().iter().map(|(_, _, c)| Arc::clone(c)).collect();
+    let task_counters: Vec<_> = graph
+        .tasks()
+        .iter()
+        .map(|(_, _, c)| Arc::clone(c))
+        .collect();
     let _ = tokio::task::spawn_blocking(move || graph.shutdown()).await;
 
     // A last status with the final counters.
@@ -302,10 +304,17 @@ fn publish_settings(cfg: &Config) -> PublishSettings {
 fn reload(path: &Path, running: &Config, graph: &Graph) {
     notify::reloading(false);
     match Config::load(path) {
-        Err(e) => tracing::error!(error = %e, "SIGHUP: the configuration is not valid; keeping the running one"),
+        Err(e) => {
+            tracing::error!(error = %e, "SIGHUP: the configuration is not valid; keeping the running one")
+        }
         Ok(new) => {
-            if new.reader != running.reader || new.camera != running.camera || new.publish != running.publish {
-                tracing::warn!("SIGHUP: reader, camera and publish settings take effect at the next start");
+            if new.reader != running.reader
+                || new.camera != running.camera
+                || new.publish != running.publish
+            {
+                tracing::warn!(
+                    "SIGHUP: reader, camera and publish settings take effect at the next start"
+                );
             }
             if new.tasks.len() != running.tasks.len() {
                 tracing::warn!("SIGHUP: adding or removing tasks takes effect at the next start");
@@ -314,7 +323,10 @@ fn reload(path: &Path, running: &Config, graph: &Graph) {
                 if old.kind() == t.kind() && old.name == t.name {
                     graph.reload(i, t);
                 } else {
-                    tracing::warn!(task = i, "SIGHUP: a task's kind or name changed; takes effect at the next start");
+                    tracing::warn!(
+                        task = i,
+                        "SIGHUP: a task's kind or name changed; takes effect at the next start"
+                    );
                 }
             }
         }
@@ -332,7 +344,9 @@ fn status_interval() -> Duration {
 }
 
 fn now_ns(clock: &dyn llrp::clock::Clock) -> i64 {
-    i64::try_from(clock.now_utc_us()).unwrap_or(i64::MAX).saturating_mul(1000)
+    i64::try_from(clock.now_utc_us())
+        .unwrap_or(i64::MAX)
+        .saturating_mul(1000)
 }
 
 /// SIGHUP as a stream (never fires where there is no SIGHUP).

@@ -9,10 +9,11 @@
 //! - [`task`]: the [`task::Task`] trait, the restart-on-panic loop, the `reads` task.
 //! - [`status`]: the status service's content from the counters.
 
+pub mod app;
 pub mod counters;
-// WIP pub mod graph;
+pub mod graph;
 pub mod inbox;
-// WIP pub mod source;
-pub mod status;
-// WIP pub mod task;
 pub mod notify;
+pub mod source;
+pub mod status;
+pub mod task;
