@@ -4,6 +4,7 @@
 //!
 //! Modules:
 //! - [`daemon`]: the actor graph: sources, sync, tasks, publisher, counters.
+//! - [`fusion`]: the thesis' estimators as plain functions (today [`fusion::focus`], RF-Focus).
 //! - [`model`]: value types shared by every stage: [`model::TagRead`], [`model::Epc`],
 //!   [`model::Frame`], [`model::Timestamp`].
 //! - [`results`]: what the tasks produce and the publisher sends (identities, trajectories,
@@ -16,6 +17,7 @@
 
 pub mod cli;
 pub mod daemon;
+pub mod fusion;
 pub mod model;
 pub mod results;
 pub mod sim;

@@ -1,0 +1,529 @@
+//! The RF-Focus task's state machine, without I/O: frames in, decisions out (thesis
+//! Sec. 3.4.5, Eq. 3.38–3.41). The actor around it only feeds frames.
+//!
+//! ```text
+//! let mut tracker = FocusTracker::new(FocusSetup { params, antennas, offsets, method })?;
+//! for each synced frame:
+//!     let decisions = tracker.push_frame(t, &proposals, &tag_observations);
+//!     // publish each decision: identity (epc, in_roi, score, latest box) and trajectory
+//! tracker.counters()   // skipped and counted inputs, for the status service
+//! ```
+//!
+//! Per tag, the tracker keeps its last N fusion samples (frames at which both antennas read
+//! it on one channel, Eq. 3.37), each with the frame's proposals and the tag's score for each
+//! (Eq. 3.38 or a baseline). When a sample arrives, the centre choice (Eq. 3.39) of the sample
+//! before it becomes computable and is computed once, O(M²); the trajectory (Eq. 3.40) is the
+//! centre choices of the window's N − 2 interior samples, and its score Γ̄ (Eq. 3.41) their
+//! mean. Once a tag has N samples, every new sample of it yields a [`Decision`]: results are
+//! published as they become available, the window sliding by one. Per frame the cost is
+//! O(T·M²) for T tags and M proposals, independent of N apart from copying the trajectory out.
+//!
+//! Nothing panics or yields NaN on outside input: proposals with non-finite or absurd world
+//! points are dropped, observations that cannot be used (one antenna only, a channel missing
+//! from the offset table, mismatched channels, non-finite values, time going backwards) are
+//! skipped, and every such event is counted in [`FocusCounters`].
+
+use std::collections::{HashMap, HashSet, VecDeque};
+use std::sync::Arc;
+
+use crate::model::{Epc, Timestamp};
+
+use super::observation::{
+    dual_sample, AntennaPair, GeometryError, Proposal, SampleSkip, TagObservation,
+};
+use super::offsets::PhaseOffsetTable;
+use super::phase::phase_period_distance_m;
+use super::scorer::{MatchScorer, Method, ScoreInput, ScoreSkip, TrackStart};
+use super::search::{best_centre_proposal, is_in_roi, trajectory_score, CentreChoice, FrameScores};
+
+/// The mid-band frequency of the China band (920.625–924.375 MHz), Hz, for the default δ_P.
+const DEFAULT_BAND_CENTRE_HZ: f64 = 922.5e6;
+
+/// The tunable constants of RF-Focus.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct FocusParams {
+    /// N, fusion samples per trajectory (Eq. 3.40–3.41); ≥ 3. Thesis default 30.
+    pub samples: usize,
+    /// δ_P, the reachability bound between successive samples (Eq. 3.39), m. Thesis: λ/4,
+    /// "about 8 cm".
+    pub reach_m: f64,
+    /// When positive, the bound between two samples Δt apart is `max(δ_P, v·Δt)`, for tags
+    /// read less often than the thesis' 0.08 s; 0 keeps the thesis' fixed δ_P.
+    pub max_speed_mps: f64,
+    /// δ_ROI: a trajectory score above it puts the tag inside the ROI (Sec. 3.4.5). Set it from
+    /// the ROC of an evaluation; the default is a placeholder for RF-Focus' Γ (range 0.707–1).
+    pub roi_threshold: f64,
+    /// A tag unseen for longer than this (or seen with a timestamp this far in the past) starts
+    /// a new track, ns.
+    pub forget_after_ns: i64,
+    /// Most tags tracked at once; beyond it the longest-unseen track is dropped (counted).
+    pub max_tags: usize,
+}
+
+impl Default for FocusParams {
+    fn default() -> Self {
+        Self {
+            samples: 30,
+            reach_m: phase_period_distance_m(DEFAULT_BAND_CENTRE_HZ),
+            max_speed_mps: 0.0,
+            roi_threshold: 0.95,
+            forget_after_ns: 2_000_000_000,
+            max_tags: 1024,
+        }
+    }
+}
+
+impl FocusParams {
+    /// Every problem with the values, each naming its field.
+    pub fn problems(&self) -> Vec<String> {
+        let mut p = Vec::new();
+        if self.samples < 3 {
+            p.push(format!(
+                "samples = {}: must be at least 3 (Eq. 3.39 needs three)",
+                self.samples
+            ));
+        }
+        if !self.reach_m.is_finite() || self.reach_m <= 0.0 {
+            p.push(format!(
+                "reach_m = {}: must be a positive length",
+                self.reach_m
+            ));
+        }
+        if !self.max_speed_mps.is_finite() || self.max_speed_mps < 0.0 {
+            p.push(format!(
+                "max_speed_mps = {}: must be ≥ 0",
+                self.max_speed_mps
+            ));
+        }
+        if !self.roi_threshold.is_finite() {
+            p.push("roi_threshold: must be finite".into());
+        }
+        if self.forget_after_ns <= 0 {
+            p.push(format!(
+                "forget_after_ns = {}: must be positive",
+                self.forget_after_ns
+            ));
+        }
+        if self.max_tags == 0 {
+            p.push("max_tags: must be at least 1".into());
+        }
+        p
+    }
+}
+
+/// Everything a tracker is built from.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FocusSetup {
+    /// Constants.
+    pub params: FocusParams,
+    /// The antenna pair in the world frame (Eq. 3.36).
+    pub antennas: AntennaPair,
+    /// φ_h*(A, f) (Eq. 3.34).
+    pub offsets: PhaseOffsetTable,
+    /// Which score to use.
+    pub method: Method,
+}
+
+/// Why a tracker cannot start.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum FocusError {
+    /// Parameters out of range (every problem listed).
+    #[error("focus parameters: {}", .0.join("; "))]
+    InvalidParams(Vec<String>),
+    /// The antenna pair is unusable.
+    #[error("antenna geometry: {0}")]
+    Geometry(#[from] GeometryError),
+    /// The method needs phase offsets and the table has none for this antenna.
+    #[error("method {method} needs the phase offset calibration, and the table has no entry for antenna {antenna}")]
+    MissingCalibration {
+        /// The method.
+        method: Method,
+        /// The antenna without entries.
+        antenna: u16,
+    },
+}
+
+/// Inputs skipped and other events, cumulative since the tracker started.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize)]
+pub struct FocusCounters {
+    /// Frames pushed.
+    pub frames: u64,
+    /// Frames with no usable proposal (their observations are not used).
+    pub frames_without_proposals: u64,
+    /// Proposals dropped for a non-finite or absurd world point.
+    pub proposals_rejected: u64,
+    /// Tag observations received.
+    pub observations: u64,
+    /// Observations with one antenna's read (or none).
+    pub one_antenna_only: u64,
+    /// Observations whose reads came from ports other than the pair's.
+    pub wrong_antenna: u64,
+    /// Observations whose two reads were on different channels.
+    pub channel_mismatch: u64,
+    /// Observations with a non-finite phase or an invalid frequency.
+    pub invalid_value: u64,
+    /// Observations on a channel the offset table lacks (for methods that need it).
+    pub missing_offset: u64,
+    /// Observations without RSSI (for RSSI differencing).
+    pub missing_rssi: u64,
+    /// A second observation of an EPC already seen in the same frame.
+    pub duplicate_observations: u64,
+    /// Observations not newer than the tag's last sample.
+    pub out_of_order: u64,
+    /// Tracks dropped for being unseen longer than `forget_after_ns`.
+    pub tracks_expired: u64,
+    /// Tracks dropped because `max_tags` was reached.
+    pub tracks_evicted: u64,
+    /// Centre samples for which no triple met δ_P (they count 0 in Eq. 3.41).
+    pub infeasible_centres: u64,
+    /// Decisions emitted.
+    pub decisions: u64,
+}
+
+/// One point of a tag's trajectory (Eq. 3.40).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TrajectoryStep {
+    /// The frame time.
+    pub t: Timestamp,
+    /// The chosen proposal P^ℓ, `None` when no triple met δ_P.
+    pub proposal: Option<Proposal>,
+    /// Its score Γ(P^ℓ) (0 when none).
+    pub score: f64,
+}
+
+/// The decision about one tag after a new sample of it (Sec. 3.4.5).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Decision {
+    /// The tag.
+    pub epc: Epc,
+    /// The newest sample's frame time.
+    pub t: Timestamp,
+    /// `score > δ_ROI`.
+    pub in_roi: bool,
+    /// Γ̄ of Eq. 3.41, in `[0, 1]`.
+    pub score: f64,
+    /// Eq. 3.40: N − 2 steps, oldest first. The newest step is one sample behind `t`: a
+    /// centre choice needs the sample after it.
+    pub trajectory: Vec<TrajectoryStep>,
+}
+
+impl Decision {
+    /// The newest trajectory step that has a proposal: the object's box for an identity.
+    pub fn latest(&self) -> Option<&TrajectoryStep> {
+        self.trajectory.iter().rev().find(|s| s.proposal.is_some())
+    }
+}
+
+struct StoredSample {
+    t: Timestamp,
+    proposals: Arc<[Proposal]>,
+    scores: Vec<f64>,
+    centre: Option<CentreChoice>,
+}
+
+struct Track {
+    start: TrackStart,
+    last_t: Timestamp,
+    samples: VecDeque<StoredSample>,
+}
+
+/// RF-Focus over a stream of frames (module doc).
+pub struct FocusTracker {
+    params: FocusParams,
+    antennas: AntennaPair,
+    offsets: PhaseOffsetTable,
+    scorer: Box<dyn MatchScorer>,
+    tracks: HashMap<Epc, Track>,
+    counters: FocusCounters,
+    scratch: Vec<f64>,
+    seen: HashSet<Epc>,
+}
+
+impl std::fmt::Debug for FocusTracker {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("FocusTracker")
+            .field("params", &self.params)
+            .field("method", &self.scorer.method())
+            .field("tracks", &self.tracks.len())
+            .field("counters", &self.counters)
+            .finish()
+    }
+}
+
+impl FocusTracker {
+    /// A tracker for `setup`'s method.
+    ///
+    /// # Errors
+    /// [`FocusError`]: invalid parameters, an unusable antenna pair, or a method that needs
+    /// the offset table with no entry for one of the antennas.
+    pub fn new(setup: FocusSetup) -> Result<Self, FocusError> {
+        let scorer = setup.method.scorer();
+        Self::with_scorer(setup.params, setup.antennas, setup.offsets, scorer)
+    }
+
+    /// A tracker with any scorer (an evaluation's own variant, say).
+    ///
+    /// # Errors
+    /// As [`FocusTracker::new`].
+    pub fn with_scorer(
+        params: FocusParams,
+        antennas: AntennaPair,
+        offsets: PhaseOffsetTable,
+        scorer: Box<dyn MatchScorer>,
+    ) -> Result<Self, FocusError> {
+        let problems = params.problems();
+        if !problems.is_empty() {
+            return Err(FocusError::InvalidParams(problems));
+        }
+        antennas.validate()?;
+        if scorer.needs_offsets() {
+            for a in [antennas.first.port, antennas.second.port] {
+                if !offsets.has_antenna(a) {
+                    return Err(FocusError::MissingCalibration {
+                        method: scorer.method(),
+                        antenna: a,
+                    });
+                }
+            }
+        }
+        Ok(Self {
+            params,
+            antennas,
+            offsets,
+            scorer,
+            tracks: HashMap::new(),
+            counters: FocusCounters::default(),
+            scratch: Vec::new(),
+            seen: HashSet::new(),
+        })
+    }
+
+    /// The counters so far.
+    pub fn counters(&self) -> FocusCounters {
+        self.counters
+    }
+
+    /// Tags currently tracked.
+    pub fn tracked_tags(&self) -> usize {
+        self.tracks.len()
+    }
+
+    /// The parameters.
+    pub fn params(&self) -> &FocusParams {
+        &self.params
+    }
+
+    /// The method in use.
+    pub fn method(&self) -> Method {
+        self.scorer.method()
+    }
+
+    /// One frame at time `t`: its proposals (world points on the belt plane) and each tag's
+    /// reads matched to it (Eq. 3.37). Returns a decision for each tag that got a new sample
+    /// and has N of them (module doc). Frames should come in time order; a tag's sample that is
+    /// not newer than its last one is skipped and counted.
+    pub fn push_frame(
+        &mut self,
+        t: Timestamp,
+        proposals: &[Proposal],
+        tags: &[TagObservation],
+    ) -> Vec<Decision> {
+        let c = &mut self.counters;
+        c.frames += 1;
+        self.expire(t);
+        let valid: Arc<[Proposal]> = proposals.iter().filter(|p| p.is_valid()).copied().collect();
+        let c = &mut self.counters;
+        c.proposals_rejected += (proposals.len() - valid.len()) as u64;
+        c.observations += tags.len() as u64;
+        if valid.is_empty() {
+            c.frames_without_proposals += 1;
+            return Vec::new();
+        }
+        let distances: Arc<[[f64; 2]]> = valid
+            .iter()
+            .map(|p| self.antennas.distances(&p.world))
+            .collect();
+        let mut decisions = Vec::new();
+        self.seen.clear();
+        for obs in tags {
+            if !self.seen.insert(obs.epc) {
+                self.counters.duplicate_observations += 1;
+                continue;
+            }
+            if let Some(d) = self.push_observation(t, obs, &valid, &distances) {
+                decisions.push(d);
+            }
+        }
+        self.counters.decisions += decisions.len() as u64;
+        decisions
+    }
+
+    fn expire(&mut self, t: Timestamp) {
+        let forget = self.params.forget_after_ns;
+        let before = self.tracks.len();
+        self.tracks
+            .retain(|_, tr| t.saturating_sub(tr.last_t).saturating_abs() <= forget);
+        self.counters.tracks_expired += (before - self.tracks.len()) as u64;
+    }
+
+    fn push_observation(
+        &mut self,
+        t: Timestamp,
+        obs: &TagObservation,
+        proposals: &Arc<[Proposal]>,
+        distances: &Arc<[[f64; 2]]>,
+    ) -> Option<Decision> {
+        let sample = match dual_sample(t, obs, &self.antennas, &self.offsets) {
+            Ok(s) => s,
+            Err(skip) => {
+                let c = &mut self.counters;
+                match skip {
+                    SampleSkip::OneAntennaOnly => c.one_antenna_only += 1,
+                    SampleSkip::WrongAntenna => c.wrong_antenna += 1,
+                    SampleSkip::ChannelMismatch => c.channel_mismatch += 1,
+                    SampleSkip::InvalidValue => c.invalid_value += 1,
+                }
+                return None;
+            }
+        };
+        if let Some(tr) = self.tracks.get(&obs.epc) {
+            if t <= tr.last_t {
+                self.counters.out_of_order += 1;
+                return None;
+            }
+        }
+        // Score against this frame's proposals. A new track starts with this sample.
+        let new_start;
+        let start = match self.tracks.get(&obs.epc) {
+            Some(tr) => &tr.start,
+            None => {
+                new_start = TrackStart {
+                    sample,
+                    distances: Arc::clone(distances),
+                };
+                &new_start
+            }
+        };
+        let mut scores = std::mem::take(&mut self.scratch);
+        let input = ScoreInput {
+            sample: &sample,
+            distances,
+            track_start: start,
+        };
+        if let Err(skip) = self.scorer.score(&input, &mut scores) {
+            match skip {
+                ScoreSkip::MissingOffset => self.counters.missing_offset += 1,
+                ScoreSkip::MissingRssi => self.counters.missing_rssi += 1,
+            }
+            self.scratch = scores;
+            return None;
+        }
+        if !self.tracks.contains_key(&obs.epc) {
+            if self.tracks.len() >= self.params.max_tags {
+                self.evict_longest_unseen();
+            }
+            self.tracks.insert(
+                obs.epc,
+                Track {
+                    start: TrackStart {
+                        sample,
+                        distances: Arc::clone(distances),
+                    },
+                    last_t: t,
+                    samples: VecDeque::with_capacity(self.params.samples + 1),
+                },
+            );
+        }
+        let n = self.params.samples;
+        let (reach_m, speed) = (self.params.reach_m, self.params.max_speed_mps);
+        let reach = |a: &StoredSample, b: &StoredSample| {
+            reach_bound(reach_m, speed, b.t.saturating_sub(a.t))
+        };
+        let track = self.tracks.get_mut(&obs.epc)?;
+        track.last_t = t;
+        track.samples.push_back(StoredSample {
+            t,
+            proposals: Arc::clone(proposals),
+            scores,
+            centre: None,
+        });
+        let len = track.samples.len();
+        if len >= 3 {
+            if let (Some(b), Some(c), Some(a)) = (
+                track.samples.get(len - 3),
+                track.samples.get(len - 2),
+                track.samples.get(len - 1),
+            ) {
+                let choice = best_centre_proposal(
+                    FrameScores {
+                        proposals: &b.proposals,
+                        scores: &b.scores,
+                    },
+                    FrameScores {
+                        proposals: &c.proposals,
+                        scores: &c.scores,
+                    },
+                    FrameScores {
+                        proposals: &a.proposals,
+                        scores: &a.scores,
+                    },
+                    reach(b, c),
+                    reach(c, a),
+                );
+                if choice.is_none() {
+                    self.counters.infeasible_centres += 1;
+                }
+                if let Some(c) = track.samples.get_mut(len - 2) {
+                    c.centre = choice;
+                }
+            }
+        }
+        if track.samples.len() > n {
+            if let Some(old) = track.samples.pop_front() {
+                self.scratch = old.scores;
+            }
+        }
+        if track.samples.len() < n {
+            return None;
+        }
+        let interior = track.samples.range(1..n - 1);
+        let centres: Vec<Option<CentreChoice>> = interior.clone().map(|s| s.centre).collect();
+        let score = trajectory_score(&centres);
+        let trajectory = interior
+            .map(|s| TrajectoryStep {
+                t: s.t,
+                proposal: s.centre.and_then(|c| s.proposals.get(c.index).copied()),
+                score: s.centre.map_or(0.0, |c| c.centre_score),
+            })
+            .collect();
+        Some(Decision {
+            epc: obs.epc,
+            t,
+            in_roi: is_in_roi(score, self.params.roi_threshold),
+            score,
+            trajectory,
+        })
+    }
+
+    fn evict_longest_unseen(&mut self) {
+        if let Some(epc) = self
+            .tracks
+            .iter()
+            .min_by_key(|(_, tr)| tr.last_t)
+            .map(|(e, _)| *e)
+        {
+            self.tracks.remove(&epc);
+            self.counters.tracks_evicted += 1;
+        }
+    }
+}
+
+/// δ_P between two samples `dt_ns` apart: `max(δ_P, v·Δt)` (see [`FocusParams::max_speed_mps`]).
+pub fn reach_bound(reach_m: f64, max_speed_mps: f64, dt_ns: i64) -> f64 {
+    let dt_s = dt_ns.max(0) as f64 * 1e-9;
+    reach_m.max(max_speed_mps * dt_s)
+}
+
+#[cfg(test)]
+mod tests;
