@@ -28,11 +28,14 @@ pub struct Proposal {
 }
 
 impl Proposal {
-    /// Whether the world point is usable (finite, within [`MAX_WORLD_COORDINATE_M`]).
+    /// Whether the proposal is usable: a finite world point within [`MAX_WORLD_COORDINATE_M`]
+    /// and a finite box (it is published with the decision).
     pub fn is_valid(&self) -> bool {
+        let b = self.bbox;
         self.world
             .iter()
             .all(|c| c.is_finite() && c.abs() <= MAX_WORLD_COORDINATE_M)
+            && [b.x, b.y, b.w, b.h].iter().all(|v| v.is_finite())
     }
 }
 

@@ -249,6 +249,7 @@ impl LeastSquaresProblem<f64, Dyn, U3> for Spheres {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use proptest::prelude::*;
     use rand::SeedableRng;
     use rand_chacha::ChaCha8Rng;
     use rand_distr::{Distribution, Normal};
@@ -383,5 +384,22 @@ mod tests {
         let d: Vec<f64> = pts.iter().map(|p| (p - a).norm()).collect();
         let fit = locate_antenna(&pts, &d, Point3::new(0.0, 0.0, 1.0)).unwrap();
         assert!((fit.position - a).norm() < 1e-5, "{:?}", fit.position);
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(64))]
+        #[test]
+        fn no_nan_for_finite_inputs(
+            pts in proptest::collection::vec((-1e4f64..1e4, -1e4f64..1e4, prop_oneof![Just(0.0), -1e4f64..1e4]), 0..8),
+            d in proptest::collection::vec(prop_oneof![Just(0.0), 0.0f64..1e4], 0..8),
+            near in (-10.0f64..10.0, -10.0f64..10.0, -10.0f64..10.0),
+        ) {
+            let pts: Vec<Point3<f64>> = pts.iter().map(|&(x, y, z)| Point3::new(x, y, z)).collect();
+            let n = pts.len().min(d.len());
+            if let Ok(fit) = locate_antenna(&pts[..n], &d[..n], Point3::new(near.0, near.1, near.2)) {
+                prop_assert!(fit.position.iter().all(|c| c.is_finite()));
+                prop_assert!(fit.residuals_m.iter().all(|r| r.is_finite()) && fit.rms_m.is_finite());
+            }
+        }
     }
 }

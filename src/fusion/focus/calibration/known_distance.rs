@@ -251,4 +251,28 @@ mod tests {
             })
         ));
     }
+
+    proptest::proptest! {
+        #![proptest_config(proptest::prelude::ProptestConfig::with_cases(64))]
+        #[test]
+        fn no_nan_for_finite_inputs(
+            v in proptest::collection::vec((1u16..3, 1u16..4, 1e6f64..1e11, -1e300f64..1e300, 0.0f64..1e6), 1..20),
+        ) {
+            let samples: Vec<KnownDistanceSample> = v
+                .iter()
+                .map(|&(antenna, channel, _, phase, d)| KnownDistanceSample {
+                    antenna,
+                    channel,
+                    frequency_hz: 900e6 + f64::from(channel) * 1e6,
+                    phase_report_rad: phase,
+                    distance_m: d,
+                })
+                .collect();
+            if let Ok(cal) = hardware_offsets_from_known_distances(&samples) {
+                for f in &cal.fits {
+                    proptest::prop_assert!(f.entry.offset_rad.is_finite() && f.mean_abs_cos.is_finite() && f.residual_rms_rad.is_finite());
+                }
+            }
+        }
+    }
 }

@@ -895,4 +895,42 @@ mod tests {
             (2.0 * TAU * f / SPEED_OF_LIGHT_MPS * 0.5 - round_trip_phase(f, 0.5)).abs() < 1e-12
         );
     }
+
+    proptest::proptest! {
+        #![proptest_config(proptest::prelude::ProptestConfig::with_cases(48))]
+        #[test]
+        fn no_nan_for_finite_inputs(
+            reads in proptest::collection::vec(
+                (0usize..3, 1u16..3, proptest::option::of(0usize..3), -10.0f64..10.0, -1e3f64..1e3),
+                1..60,
+            ),
+            step in 0.001f64..0.05,
+        ) {
+            let s = ReflectorSession {
+                antenna: 1,
+                steps_m: vec![step, step],
+                step_direction: StepDirection::Unknown,
+                pairs: vec![TagPair { a: 0, b: 1, separation_m: 0.1 }, TagPair { a: 1, b: 2, separation_m: 0.1 }],
+                reads: reads
+                    .iter()
+                    .map(|&(tag, channel, position, phase, rssi)| ReflectorRead {
+                        tag,
+                        channel,
+                        frequency_hz: 920e6 + f64::from(channel) * 250e3,
+                        position,
+                        phase_report_rad: phase,
+                        rssi_dbm: rssi,
+                    })
+                    .collect(),
+            };
+            if let Ok(cal) = calibrate_with_reflector(&s) {
+                for d in &cal.distances {
+                    proptest::prop_assert!(d.distance_m.is_finite() && d.spread_m.is_finite() && d.conditioning.is_finite());
+                }
+                for f in &cal.offsets.fits {
+                    proptest::prop_assert!(f.entry.offset_rad.is_finite());
+                }
+            }
+        }
+    }
 }
