@@ -6,6 +6,7 @@
 //! - [`config`]: the daemon's TOML configuration, validated into typed settings with errors
 //!   that name the key, file, line and column.
 //! - [`daemon`]: the actor graph: sources, sync, tasks, publisher, counters.
+//! - [`fusion`]: the thesis' estimators as plain functions (today [`fusion::focus`], RF-Focus).
 //! - [`model`]: value types shared by every stage: [`model::TagRead`], [`model::Epc`],
 //!   [`model::Frame`], [`model::Timestamp`].
 //! - [`results`]: what the tasks produce and the publisher sends (identities, trajectories,
@@ -25,6 +26,7 @@
 pub mod cli;
 pub mod config;
 pub mod daemon;
+pub mod fusion;
 pub mod model;
 pub mod publish;
 pub mod record;
