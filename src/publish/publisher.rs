@@ -36,23 +36,7 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Port<T> {
         kind: PayloadKind,
     ) -> Result<Self, PublishError> {
         let name = service_name(&settings.prefix, kind);
-        let sname = ServiceName::new(&name).map_err(|error| PublishError::ServiceName {
-            service: name.clone(),
-            error,
-        })?;
-        let service = node
-            .service_builder(&sname)
-            .publish_subscribe::<T>()
-            .enable_safe_overflow(true)
-            .history_size(settings.history)
-            .subscriber_max_buffer_size(settings.subscriber_buffer)
-            .max_subscribers(settings.max_subscribers)
-            .max_publishers(1)
-            .open_or_create()
-            .map_err(|error| PublishError::Service {
-                service: name.clone(),
-                error,
-            })?;
+        let service = open_or_create_service::<T>(node, settings, &name)?;
         let publisher = service
             .publisher_builder()
             .backpressure_strategy(BackpressureStrategy::DiscardData)
@@ -100,6 +84,37 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Port<T> {
         // A failure here is about one subscriber's connection; the next send retries it.
         let _ = self.publisher.update_connections();
     }
+}
+
+/// Opens the service `name` with the attributes the daemon gives it (safe overflow, history,
+/// subscriber buffer, subscribers, one publisher), creating it when it does not exist yet: the
+/// daemon's publisher and a subscriber that starts first ([`super::AnySubscriber::open_or_create`])
+/// end up on the same service, whichever comes first.
+///
+/// # Errors
+/// [`PublishError::ServiceName`], [`PublishError::Service`] (e.g. an existing service with
+/// other attributes).
+pub(crate) fn open_or_create_service<T: Debug + ZeroCopySend + 'static>(
+    node: &Node<ipc::Service>,
+    settings: &PublishSettings,
+    name: &str,
+) -> Result<PortFactory<ipc::Service, T, ()>, PublishError> {
+    let sname = ServiceName::new(name).map_err(|error| PublishError::ServiceName {
+        service: name.to_owned(),
+        error,
+    })?;
+    node.service_builder(&sname)
+        .publish_subscribe::<T>()
+        .enable_safe_overflow(true)
+        .history_size(settings.history)
+        .subscriber_max_buffer_size(settings.subscriber_buffer)
+        .max_subscribers(settings.max_subscribers)
+        .max_publishers(1)
+        .open_or_create()
+        .map_err(|error| PublishError::Service {
+            service: name.to_owned(),
+            error,
+        })
 }
 
 /// An iceoryx2 node publishing the six tagsight services. `!Send`: create and use it on one

@@ -13,6 +13,7 @@ use iceoryx2::service::builder::publish_subscribe::PublishSubscribeOpenError;
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory;
 use serde_json::Value;
 
+use super::PublishSettings;
 use super::payload::{self, DecodeError, PayloadKind};
 use super::{service_name, PublishError};
 
@@ -32,19 +33,27 @@ struct Sub<T: Debug + ZeroCopySend + 'static> {
 }
 
 impl<T: Debug + ZeroCopySend + 'static> Sub<T> {
-    fn open(node: &Node<ipc::Service>, name: &str) -> Result<Self, PublishError> {
-        let sname = ServiceName::new(name).map_err(|error| PublishError::ServiceName {
-            service: name.to_owned(),
-            error,
-        })?;
-        let service = node
-            .service_builder(&sname)
-            .publish_subscribe::<T>()
-            .open()
-            .map_err(|error| PublishError::Open {
-                service: name.to_owned(),
-                error,
-            })?;
+    fn open(
+        node: &Node<ipc::Service>,
+        name: &str,
+        create_with: Option<&PublishSettings>,
+    ) -> Result<Self, PublishError> {
+        let service = match create_with {
+            Some(settings) => super::publisher::open_or_create_service::<T>(node, settings, name)?,
+            None => {
+                let sname = ServiceName::new(name).map_err(|error| PublishError::ServiceName {
+                    service: name.to_owned(),
+                    error,
+                })?;
+                node.service_builder(&sname)
+                    .publish_subscribe::<T>()
+                    .open()
+                    .map_err(|error| PublishError::Open {
+                        service: name.to_owned(),
+                        error,
+                    })?
+            }
+        };
         let port = service.subscriber_builder().create().map_err(|error| {
             PublishError::SubscriberPort {
                 service: name.to_owned(),
@@ -116,16 +125,48 @@ impl AnySubscriber {
         prefix: &str,
         kind: PayloadKind,
     ) -> Result<Self, PublishError> {
-        let name = service_name(prefix, kind);
+        Self::open_with(node, &service_name(prefix, kind), kind, None)
+    }
+
+    /// Like [`open`](Self::open), but creates the service (with the attributes the daemon's
+    /// publisher gives it under `settings`) when no daemon runs yet, so that nothing the daemon
+    /// publishes after it starts is missed.
+    ///
+    /// # Errors
+    /// [`PublishError::Service`] when the service exists with other attributes, or a
+    /// subscriber-port failure.
+    pub fn open_or_create(
+        node: &Node<ipc::Service>,
+        settings: &PublishSettings,
+        kind: PayloadKind,
+    ) -> Result<Self, PublishError> {
+        Self::open_with(
+            node,
+            &service_name(&settings.prefix, kind),
+            kind,
+            Some(settings),
+        )
+    }
+
+    fn open_with(
+        node: &Node<ipc::Service>,
+        name: &str,
+        kind: PayloadKind,
+        create: Option<&PublishSettings>,
+    ) -> Result<Self, PublishError> {
         let inner = match kind {
-            PayloadKind::Read => Inner::Read(Sub::open(node, &name)?),
-            PayloadKind::Identity => Inner::Identity(Sub::open(node, &name)?),
-            PayloadKind::Trajectory => Inner::Trajectory(Sub::open(node, &name)?),
-            PayloadKind::Position => Inner::Position(Sub::open(node, &name)?),
-            PayloadKind::Orientation => Inner::Orientation(Sub::open(node, &name)?),
-            PayloadKind::Status => Inner::Status(Sub::open(node, &name)?),
+            PayloadKind::Read => Inner::Read(Sub::open(node, name, create)?),
+            PayloadKind::Identity => Inner::Identity(Sub::open(node, name, create)?),
+            PayloadKind::Trajectory => Inner::Trajectory(Sub::open(node, name, create)?),
+            PayloadKind::Position => Inner::Position(Sub::open(node, name, create)?),
+            PayloadKind::Orientation => Inner::Orientation(Sub::open(node, name, create)?),
+            PayloadKind::Status => Inner::Status(Sub::open(node, name, create)?),
         };
-        Ok(Self { kind, name, inner })
+        Ok(Self {
+            kind,
+            name: name.to_owned(),
+            inner,
+        })
     }
 
     /// Whether an open failed only because the service does not exist (yet): worth retrying.
