@@ -37,6 +37,13 @@
 //!   A stream silent for longer than the horizon (a tag that left, an antenna unplugged) is
 //!   no longer awaited; a stream whose newest read is past `t_c` is done (the reader reports
 //!   each stream in time order, so no nearer read can still come).
+//! - Under `same_channel`, an EPC's pairing can still improve after every stream has read
+//!   past `t_c`: a later read on the shared channel may be nearer than the chosen one. So
+//!   the EPC's streams stay awaited until each has read past `t_c + W`, `W` the current
+//!   pairing's worst distance (a later read, farther than `W`, cannot improve it), or past
+//!   `t_c + horizon` while no channel covers all of its antennas with reads in range (a
+//!   later read could complete one). A frame released complete thus has exactly the
+//!   matches it would have had with all the data.
 //! - **Complete**: no stream in scope is awaited. The frame is released at once.
 //! - **Timeout**: `now ≥ t_c + max_wait_ns`, where "now" is what the caller last passed to
 //!   [`Synchronizer::advance`] (replay: the newest sample's time; live: the host clock), so
@@ -46,7 +53,12 @@
 //! - **Flush**: [`Synchronizer::flush`] at the end of the stream releases everything.
 //!
 //! Frames are released in time order per task. A frame pushed with a time before one its task
-//! already released is released at once (counted as out of order).
+//! already released is released at once (counted as out of order). Every frame goes out
+//! exactly once per PerFrame task (property-tested on arbitrary input).
+//!
+//! The cost of completeness grows with the number of streams: a frame waits for the slowest
+//! of them. With 40 tags on two antennas at ~10 reads/s, nearly every frame waits out a
+//! 250 ms bound, and about 500 ms makes matches final (`docs/BENCHMARKS.md`).
 //!
 //! A read is **late** when a frame its stream could have served was already released without
 //! it: some PerFrame task covering the stream has released a frame past the midpoint between
