@@ -6,12 +6,18 @@
 //! The expected reads come from the session's pcap decoded by the replay source (which
 //! `tests/simulate.rs` checks against what the simulator generated), never from the daemon.
 
+// Waits here are bounded by wall time (never asserted on): the wall-clock lint guards the
+// daemon's determinism, not a test's patience.
+#![allow(clippy::disallowed_methods)]
+
 mod common;
 
 use std::io::Read;
+use std::io::{BufRead, BufReader};
 use std::os::unix::net::UnixDatagram;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
+use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use common::{send_signal, Emulator, BIN};
@@ -27,6 +33,17 @@ fn prefix(test: &str) -> String {
 
 /// A reads-only configuration: `[reader]` at `addr`, camera section when given.
 fn config(dir: &Path, prefix: &str, addr: &str, camera: Option<&str>) -> PathBuf {
+    config_with(dir, prefix, addr, camera, "")
+}
+
+/// [`config`] with extra `[reader]` lines.
+fn config_with(
+    dir: &Path,
+    prefix: &str,
+    addr: &str,
+    camera: Option<&str>,
+    reader_extra: &str,
+) -> PathBuf {
     let camera = camera
         .map(|d| format!("[camera]\ndevice = \"{d}\"\n"))
         .unwrap_or_default();
@@ -38,6 +55,7 @@ antennas = [1, 2]
 reader_mode = "autoset-dense"
 session = 0
 expected_region = "china"
+{reader_extra}
 {camera}
 [clock]
 max_wait_ms = 100
@@ -74,7 +92,12 @@ fn publish_settings(prefix: &str) -> PublishSettings {
 
 /// Drains `sub` into `out` until `done()` holds and nothing more arrives for 200 ms, or
 /// `limit` passes (a bound on a wait, not a timing assertion).
-fn drain(sub: &AnySubscriber, out: &mut Vec<Value>, mut done: impl FnMut() -> bool, limit: Duration) {
+fn drain(
+    sub: &AnySubscriber,
+    out: &mut Vec<Value>,
+    mut done: impl FnMut() -> bool,
+    limit: Duration,
+) {
     let start = Instant::now();
     let mut quiet_since: Option<Instant> = None;
     while start.elapsed() < limit {
@@ -112,7 +135,11 @@ fn simulate(dir: &Path, secs: &str) {
         .args(["--duration", secs])
         .output()
         .unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
 }
 
 #[test]
@@ -155,9 +182,21 @@ fn a_replayed_session_reaches_a_subscriber_read_for_read() {
     );
     let status = child.0.wait().unwrap();
     let mut stdout = String::new();
-    child.0.stdout.take().unwrap().read_to_string(&mut stdout).unwrap();
+    child
+        .0
+        .stdout
+        .take()
+        .unwrap()
+        .read_to_string(&mut stdout)
+        .unwrap();
     let mut stderr = String::new();
-    child.0.stderr.take().unwrap().read_to_string(&mut stderr).unwrap();
+    child
+        .0
+        .stderr
+        .take()
+        .unwrap()
+        .read_to_string(&mut stderr)
+        .unwrap();
     assert!(status.success(), "{stderr}");
     let summary: Value = serde_json::from_str(&stdout).expect("summary JSON");
 
@@ -165,14 +204,274 @@ fn a_replayed_session_reaches_a_subscriber_read_for_read() {
     let expected = session.reads();
     assert!(expected.len() > 100, "a 3 s conveyor session has reads");
     assert_eq!(summary["reads_fed"].as_u64(), Some(expected.len() as u64));
-    assert_eq!(got.len(), expected.len(), "every read published and received");
+    assert_eq!(
+        got.len(),
+        expected.len(),
+        "every read published and received"
+    );
     for (i, (g, e)) in got.iter().zip(expected).enumerate() {
-        assert_eq!(g["sequence"].as_u64(), Some(i as u64), "no gap in the sequence");
-        assert_eq!(g["epc"].as_str(), Some(e.read.epc.to_hex().as_str()), "read {i}");
-        assert_eq!(g["antenna"].as_u64(), e.read.antenna.map(u64::from), "read {i}");
-        assert_eq!(g["channel_index"].as_u64(), e.read.channel_index.map(u64::from));
-        assert_eq!(g["first_seen_utc_us"].as_u64(), e.read.first_seen_utc_us, "read {i}");
+        assert_eq!(
+            g["sequence"].as_u64(),
+            Some(i as u64),
+            "no gap in the sequence"
+        );
+        assert_eq!(
+            g["epc"].as_str(),
+            Some(e.read.epc.to_hex().as_str()),
+            "read {i}"
+        );
+        assert_eq!(
+            g["antenna"].as_u64(),
+            e.read.antenna.map(u64::from),
+            "read {i}"
+        );
+        assert_eq!(
+            g["channel_index"].as_u64(),
+            e.read.channel_index.map(u64::from)
+        );
+        assert_eq!(
+            g["first_seen_utc_us"].as_u64(),
+            e.read.first_seen_utc_us,
+            "read {i}"
+        );
         assert_eq!(g["phase_rad"].as_f64(), e.read.phase_rad, "read {i}");
         assert_eq!(g["rssi_dbm"].as_f64(), e.read.rssi_dbm, "read {i}");
     }
+}
+
+/// `tagsight run --config CFG` with stderr collected (for the failure message).
+fn start_run(cfg: &Path, envs: &[(&str, &str)]) -> (Daemon, Arc<Mutex<String>>) {
+    let mut child = Command::new(BIN)
+        .arg("run")
+        .arg("--config")
+        .arg(cfg)
+        .envs(envs.iter().copied())
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let log = Arc::new(Mutex::new(String::new()));
+    let stderr = child.stderr.take().unwrap();
+    let sink = Arc::clone(&log);
+    std::thread::spawn(move || {
+        for line in BufReader::new(stderr).lines().map_while(Result::ok) {
+            let mut l = sink.lock().unwrap();
+            l.push_str(&line);
+            l.push('\n');
+        }
+    });
+    (Daemon(child), log)
+}
+
+/// The next status for which `pred` holds (statuses come about once a second), within `limit`.
+fn status_where(
+    sub: &AnySubscriber,
+    limit: Duration,
+    log: &Mutex<String>,
+    what: &str,
+    pred: impl Fn(&Value) -> bool,
+) -> Value {
+    let start = Instant::now();
+    while start.elapsed() < limit {
+        match sub.receive().expect("receive status") {
+            Some(r) if pred(&r.json) => return r.json,
+            Some(_) => {}
+            None => std::thread::sleep(Duration::from_millis(20)),
+        }
+    }
+    panic!(
+        "no status with {what} within {limit:?}; daemon log:\n{}",
+        log.lock().unwrap()
+    );
+}
+
+fn stop_cleanly(mut d: Daemon, log: &Mutex<String>) {
+    send_signal(d.0.id(), "TERM");
+    let start = Instant::now();
+    loop {
+        if let Some(st) = d.0.try_wait().unwrap() {
+            assert!(st.success(), "exit {st:?}; log:\n{}", log.lock().unwrap());
+            return;
+        }
+        assert!(
+            start.elapsed() < Duration::from_secs(30),
+            "no exit after SIGTERM"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
+
+fn reads_per_s(s: &Value) -> f64 {
+    s["reads_per_s"]
+        .as_array()
+        .map_or(0.0, |a| a.iter().filter_map(Value::as_f64).sum())
+}
+
+#[test]
+fn an_unreachable_reader_keeps_the_daemon_up_and_the_status_says_so() {
+    let tmp = tempfile::tempdir().unwrap();
+    let p = prefix("unreachable");
+    let addr = format!("127.0.0.1:{}", free_port());
+    let cfg = config_with(
+        tmp.path(),
+        &p,
+        &addr,
+        None,
+        "backoff_initial_ms = 100\nbackoff_max_ms = 200\n",
+    );
+    let node = node();
+    let status =
+        AnySubscriber::open_or_create(&node, &publish_settings(&p), PayloadKind::Status).unwrap();
+    let (d, log) = start_run(&cfg, &[]);
+    // Two statuses in a row saying the reader is down: the daemon is up and retrying.
+    for _ in 0..2 {
+        status_where(&status, Duration::from_secs(30), &log, "reader down", |s| {
+            s["reader_connected"] == false
+        });
+    }
+    assert!(
+        log.lock().unwrap().contains("reconnecting"),
+        "{}",
+        log.lock().unwrap()
+    );
+    stop_cleanly(d, &log);
+}
+
+#[test]
+fn a_reader_that_drops_is_reconnected_and_a_missing_camera_leaves_rfid_running() {
+    let tmp = tempfile::tempdir().unwrap();
+    let p = prefix("faults");
+    let emulator = Emulator::start(&["--tags", "5"]);
+    let addr = emulator.addr.to_string();
+    let cfg = config_with(
+        tmp.path(),
+        &p,
+        &addr,
+        Some("/dev/video-tagsight-test-missing"),
+        "backoff_initial_ms = 100\nbackoff_max_ms = 300\n",
+    );
+    let node = node();
+    let settings = publish_settings(&p);
+    let status = AnySubscriber::open_or_create(&node, &settings, PayloadKind::Status).unwrap();
+    // A subscriber that never reads: the daemon must not notice it.
+    let _idle = AnySubscriber::open_or_create(&node, &settings, PayloadKind::Read).unwrap();
+    let (d, log) = start_run(&cfg, &[]);
+
+    let up = status_where(
+        &status,
+        Duration::from_secs(30),
+        &log,
+        "reads flowing",
+        |s| s["reader_connected"] == true && reads_per_s(s) > 0.0,
+    );
+    assert_eq!(up["camera_up"], false, "the camera is missing: {up}");
+    let restarts_before = up["source_restarts"].as_u64().unwrap();
+
+    // The reader goes away, then comes back on the same address.
+    drop(emulator);
+    status_where(&status, Duration::from_secs(30), &log, "reader down", |s| {
+        s["reader_connected"] == false
+    });
+    let _again = Emulator::start_on(&addr, &["--tags", "5"]);
+    let back = status_where(
+        &status,
+        Duration::from_secs(30),
+        &log,
+        "reader back with reads",
+        |s| s["reader_connected"] == true && reads_per_s(s) > 0.0,
+    );
+    assert!(
+        back["source_restarts"].as_u64().unwrap() > restarts_before,
+        "the reconnect is counted: {back}"
+    );
+    assert_eq!(back["camera_up"], false);
+    stop_cleanly(d, &log);
+}
+
+#[test]
+fn a_bad_config_exits_78_naming_the_key() {
+    let tmp = tempfile::tempdir().unwrap();
+    let cfg = tmp.path().join("bad.toml");
+    std::fs::write(
+        &cfg,
+        "[reader]\naddress = \"x\"\nantennas = [9]\n[[tasks]]\nkind = \"reads\"\n",
+    )
+    .unwrap();
+    let out = Command::new(BIN)
+        .arg("run")
+        .arg("--config")
+        .arg(&cfg)
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(78));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("reader.antennas"), "{err}");
+}
+
+#[test]
+fn systemd_gets_ready_watchdog_and_stopping() {
+    let tmp = tempfile::tempdir().unwrap();
+    let p = prefix("notify");
+    let addr = format!("127.0.0.1:{}", free_port());
+    let cfg = config(tmp.path(), &p, &addr, None);
+    let sock_path = tmp.path().join("notify.sock");
+    let sock = UnixDatagram::bind(&sock_path).unwrap();
+    sock.set_read_timeout(Some(Duration::from_secs(30)))
+        .unwrap();
+    let (d, log) = start_run(
+        &cfg,
+        &[
+            ("NOTIFY_SOCKET", sock_path.to_str().unwrap()),
+            ("WATCHDOG_USEC", "2000000"),
+        ],
+    );
+    let mut seen = String::new();
+    let mut buf = [0u8; 4096];
+    // While it runs, its six services exist.
+    let start = Instant::now();
+    while services_named(&p).len() < 6 {
+        assert!(
+            start.elapsed() < Duration::from_secs(30),
+            "services never appeared"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    while !(seen.contains("READY=1") && seen.contains("WATCHDOG=1")) {
+        let n = sock
+            .recv(&mut buf)
+            .unwrap_or_else(|e| panic!("{e}: got {seen:?}; log:\n{}", log.lock().unwrap()));
+        seen.push_str(&String::from_utf8_lossy(&buf[..n]));
+        seen.push('\n');
+    }
+    stop_cleanly(d, &log);
+    while let Ok(n) = sock.recv(&mut buf) {
+        seen.push_str(&String::from_utf8_lossy(&buf[..n]));
+        if seen.contains("STOPPING=1") {
+            break;
+        }
+    }
+    assert!(seen.contains("STOPPING=1"), "{seen}");
+    // A clean stop leaves no iceoryx2 service of its prefix behind.
+    assert_eq!(services_named(&p), Vec::<String>::new());
+}
+
+fn services_named(prefix: &str) -> Vec<String> {
+    let mut names = Vec::new();
+    ipc::Service::list(Config::global_config(), |s| {
+        let n = s.static_details.name().as_str().to_owned();
+        if n.starts_with(prefix) {
+            names.push(n);
+        }
+        CallbackProgression::Continue
+    })
+    .expect("list services");
+    names
 }

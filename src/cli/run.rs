@@ -20,9 +20,12 @@ use crate::config::Config;
 use crate::daemon::app::{self, PublishSink};
 use crate::daemon::graph::{Delivery, Graph, GraphSpec};
 use crate::daemon::notify;
-use crate::daemon::source::{self, ReplayFed};
+use crate::daemon::source::{self, CameraIntoGraph, ReplayFed};
 use crate::daemon::status::{status, Snapshot};
 use crate::publish::{PublishSettings, PublisherThread};
+use crate::source::camera::{
+    self, v4l::V4lDevice, v4l::DEFAULT_TIMEOUT, CameraHandle, CameraSource,
+};
 use crate::source::replay::{ReplayError, ReplayOptions, Session, StopSignal, VideoMode};
 
 /// Arguments of `tagsight run`.
@@ -123,21 +126,21 @@ pub async fn serve(cfg: Config, config_path: &Path, input: Input) -> Result<RunS
     let replay_stop = StopSignal::new();
     let (done_tx, mut done_rx) = tokio::sync::oneshot::channel::<Result<ReplayFed, ReplayError>>();
     let mut reader = None;
+    let mut camera: Option<CameraHandle> = None;
     let mut replay_thread = None;
     match input {
         Input::Live => {
+            let expected = cfg.reader.clone();
             reader = Some(tokio::spawn(source::run_reader(
                 cfg.reader.client_config(),
+                Box::new(move |caps| expected.check_capabilities(caps)),
                 graph.source_inbox(),
                 Arc::clone(&counters),
                 stop_rx,
                 Arc::clone(&clock),
             )));
-            if let Some(camera) = &cfg.camera {
-                tracing::warn!(
-                    device = %camera.device.display(),
-                    "camera capture is not part of this build's `run`; RFID-only tasks run"
-                );
+            if let Some(c) = &cfg.camera {
+                camera = Some(start_camera(c, &graph)?);
             }
             drop(done_tx);
         }
@@ -171,6 +174,7 @@ pub async fn serve(cfg: Config, config_path: &Path, input: Input) -> Result<RunS
     let mut last_heartbeat = u64::MAX;
     let mut summary = RunSummary::default();
     let mut replay_result = None;
+    let mut camera_delivered = 0;
     loop {
         tokio::select! {
             name = shutdown.recv() => {
@@ -185,8 +189,15 @@ pub async fn serve(cfg: Config, config_path: &Path, input: Input) -> Result<RunS
             }
             _ = ticker.tick() => {
                 let now = now_ns(&*clock);
-                let (s, next) = status(&counters, graph.tasks(), started, &snap, now, cfg.reader.antennas.len());
+                let (mut s, next) = status(&counters, graph.tasks(), started, &snap, now, cfg.reader.antennas.len());
                 snap = next;
+                if let Some(c) = &camera {
+                    let n = c.counts();
+                    s.camera_up = n.delivered > camera_delivered;
+                    camera_delivered = n.delivered;
+                    s.frames_dropped += n.dropped_sequence + n.dropped_full;
+                    s.source_restarts += n.device_failures;
+                }
                 let line = format!(
                     "reader {}, {:.0} reads/s, {:.1} frames/s",
                     if s.reader_connected { "up" } else { "down" },
@@ -208,6 +219,9 @@ pub async fn serve(cfg: Config, config_path: &Path, input: Input) -> Result<RunS
     replay_stop.raise();
     if let Some(r) = reader {
         let _ = r.await;
+    }
+    if let Some(c) = camera.take() {
+        let _ = tokio::task::spawn_blocking(move || c.stop()).await;
     }
     if let Some(t) = replay_thread {
         let _ = tokio::task::spawn_blocking(move || t.join()).await;
@@ -288,6 +302,29 @@ pub async fn replay(
         },
     )
     .await
+}
+
+/// Starts the V4L2 camera on its own thread, opening (and reopening, with backoff) the device
+/// there: a camera that is missing or goes away never holds up the reader and its tasks.
+fn start_camera(
+    c: &crate::config::CameraSettings,
+    graph: &Graph,
+) -> Result<CameraHandle, CliError> {
+    let settings = camera::CameraSettings {
+        device: c.device.clone(),
+        pixel_format: match c.pixel_format {
+            crate::config::PixelFormat::Mjpg => camera::PixelFormat::Mjpg,
+            crate::config::PixelFormat::Yuyv => camera::PixelFormat::Yuyv,
+        },
+        width: c.width,
+        height: c.height,
+        fps: c.fps,
+    };
+    let opts = camera::SourceOptions::default();
+    let opener = V4lDevice::opener(settings, DEFAULT_TIMEOUT, Arc::clone(&opts.clocks));
+    let sink = CameraIntoGraph::new(graph.source_inbox(), graph.counters());
+    CameraSource::spawn(None, opener, sink, opts, StopSignal::new())
+        .map_err(|e| CliError::Daemon(format!("starting the camera thread: {e}")))
 }
 
 fn publish_settings(cfg: &Config) -> PublishSettings {

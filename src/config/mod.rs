@@ -283,7 +283,9 @@ impl PixelFormat {
 #[serde(deny_unknown_fields)]
 pub struct ClockFile {
     /// `max_wait_ms`: how long a frame waits for the reads that match it (DESIGN "Matching",
-    /// thesis Eq. 3.37) before it is released with what has arrived, ms, 1..=10000 (default 100).
+    /// thesis Eq. 3.37) before it is released with what has arrived, ms, 1..=10000 (default 500: with
+    /// 40 tags on two antennas a frame's slowest stream is about 0.5 s apart, and at 250 ms nearly
+    /// every frame went out by the timeout with 0.5 % of reads late; docs/BENCHMARKS.md, sync).
     #[serde(default = "default_max_wait_ms")]
     pub max_wait_ms: u64,
     /// `offset_alarm_ms`: warn when the estimated reader-minus-host clock offset exceeds this in
@@ -302,7 +304,7 @@ impl Default for ClockFile {
 }
 
 fn default_max_wait_ms() -> u64 {
-    100
+    500
 }
 fn default_offset_alarm_ms() -> u64 {
     50

@@ -89,7 +89,7 @@ fn a_minimal_file_takes_the_documented_defaults() {
     assert_eq!(r.backoff_initial, Duration::from_millis(500));
     assert_eq!(r.backoff_max, Duration::from_secs(30));
     assert_eq!(c.camera, None);
-    assert_eq!(c.clock.max_wait, Duration::from_millis(100));
+    assert_eq!(c.clock.max_wait, Duration::from_millis(500));
     assert_eq!(c.clock.offset_alarm, Duration::from_millis(50));
     assert_eq!(c.publish.prefix, "tagsight/");
     assert_eq!((c.publish.history, c.publish.max_subscribers), (1, 8));

@@ -75,12 +75,17 @@ fn feed_samples(
     Ok(fed)
 }
 
+/// Checks a connected reader's capabilities against the configuration (e.g. its region).
+pub type ReaderCheck =
+    Box<dyn Fn(&llrp::params::capabilities::ReaderCapabilities) -> Result<(), String> + Send>;
+
 /// Runs the LLRP client (reconnecting with backoff, [`llrp::client::run`]) until `stop`
 /// turns true, pushing every read into `inbox` stamped with its arrival time on the host
 /// clock. Never waits for the graph: a full inbox drops its oldest item (counted in
 /// `counters.reads_dropped`). Connections and reconnects are counted.
 pub async fn run_reader(
     cfg: llrp::client::ClientConfig,
+    check: ReaderCheck,
     inbox: Inbox<SourceEvent>,
     counters: Arc<Counters>,
     stop: watch::Receiver<bool>,
@@ -97,6 +102,9 @@ pub async fn run_reader(
                 }
                 connected_once = true;
                 counters.reader_connected.store(true, Ordering::Relaxed);
+                if let Err(why) = check(&info.capabilities) {
+                    tracing::error!(%why, "the reader is not what the configuration expects");
+                }
                 tracing::info!(
                     channels = info.hop_table_khz.len(),
                     "reader connected and inventorying"
@@ -121,4 +129,38 @@ pub async fn run_reader(
     }
     counters.reader_connected.store(false, Ordering::Relaxed);
     let _ = client.await;
+}
+
+/// The camera's frames into the sync actor's inbox: never waits (a full inbox drops its oldest
+/// item, counted by kind). The camera's own drops (sequence gaps, decode errors) are counted
+/// by the camera source and reported by the status loop.
+pub struct CameraIntoGraph {
+    inbox: Inbox<SourceEvent>,
+    counters: Arc<Counters>,
+}
+
+impl CameraIntoGraph {
+    /// A sink into `inbox`.
+    pub fn new(inbox: Inbox<SourceEvent>, counters: Arc<Counters>) -> Self {
+        Self { inbox, counters }
+    }
+}
+
+impl crate::source::camera::FrameSink for CameraIntoGraph {
+    fn offer(
+        &mut self,
+        captured: crate::source::camera::CapturedFrame,
+    ) -> crate::source::camera::Offered {
+        match self
+            .inbox
+            .push_drop_oldest(SourceEvent::Frame(Arc::new(captured.frame)))
+        {
+            Ok(None) => crate::source::camera::Offered::Taken,
+            Ok(Some(lost)) => {
+                self.counters.count_dropped(&lost);
+                crate::source::camera::Offered::Taken
+            }
+            Err(_) => crate::source::camera::Offered::Closed,
+        }
+    }
 }

@@ -13,8 +13,8 @@ use iceoryx2::service::builder::publish_subscribe::PublishSubscribeOpenError;
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory;
 use serde_json::Value;
 
-use super::PublishSettings;
 use super::payload::{self, DecodeError, PayloadKind};
+use super::PublishSettings;
 use super::{service_name, PublishError};
 
 /// One sample as received.

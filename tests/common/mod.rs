@@ -59,8 +59,13 @@ impl Emulator {
     /// Starts `tagsight emulate --listen 127.0.0.1:0 ARGS...` and waits for its
     /// `listening on ADDR` line on stderr.
     pub fn start(args: &[&str]) -> Self {
+        Self::start_on("127.0.0.1:0", args)
+    }
+
+    /// Like [`start`](Self::start) on a given address (to bring a reader back where it was).
+    pub fn start_on(listen: &str, args: &[&str]) -> Self {
         let mut child = Command::new(BIN)
-            .args(["emulate", "--listen", "127.0.0.1:0"])
+            .args(["emulate", "--listen", listen])
             .args(args)
             .stdin(Stdio::null())
             .stdout(Stdio::null())
