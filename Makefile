@@ -62,12 +62,20 @@ test: deps
 demo: deps
 	$(CARGO) build --release --locked --bin tagsight
 	@set -e; \
-	log=$$(mktemp); \
-	./target/release/tagsight emulate --listen $(DEMO_ADDR) --tags 5 --hop-table china 2>$$log & emu=$$!; \
-	trap 'kill $$emu 2>/dev/null; rm -f $$log' EXIT; \
-	for i in $$(seq 50); do grep -q "listening on" $$log && break; sleep 0.1; done; \
-	echo "== emulated R420 at $(DEMO_ADDR); 20 reads from tagsight inventory:"; \
-	./target/release/tagsight inventory --reader $(DEMO_ADDR) --count 20 --format json
+	bin=./target/release/tagsight; out=target/demo; mkdir -p $$out; \
+	if [ ! -f $$out/conveyor/manifest.toml ]; then \
+	  echo "== simulating the conveyor scene (thesis Sec. 3.5.4), 20 s -> $$out/conveyor"; \
+	  $$bin simulate conveyor --out $$out/conveyor --duration 20 >/dev/null; \
+	fi; \
+	$$bin subscribe reads --prefix tagsight-demo/ --count 10 --timeout 60 > $$out/reads.jsonl & r=$$!; \
+	$$bin subscribe status --prefix tagsight-demo/ --count 5 --timeout 60 > $$out/status.jsonl & s=$$!; \
+	trap 'kill $$r $$s 2>/dev/null || true' EXIT; \
+	sleep 0.5; \
+	echo "== the daemon (config/demo.toml) on the session at 2x real time; what it did:"; \
+	$$bin replay $$out/conveyor --config config/demo.toml --speed 2; \
+	wait $$r $$s || true; \
+	echo "== the first 10 reads a subscriber of tagsight-demo/reads received:"; cat $$out/reads.jsonl; \
+	echo "== the last status a subscriber of tagsight-demo/status received:"; tail -n 1 $$out/status.jsonl
 
 bench: deps
 	$(CARGO) bench -p llrp --bench decode

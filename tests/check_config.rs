@@ -30,15 +30,15 @@ fn text(b: &[u8]) -> String {
 #[test]
 fn the_shipped_files_pass_with_a_summary() {
     for (name, task) in [
-        ("tagsight.toml", "gantry-focus"),
-        ("demo.toml", "conveyor-focus"),
+        ("tagsight.toml", "gantry-focus (focus)"),
+        ("demo.toml", "reads (reads)"),
     ] {
         let out = check(&[shipped(name).as_os_str()]);
         let stdout = text(&out.stdout);
         assert_eq!(out.status.code(), Some(0), "{name}: {}", text(&out.stderr));
         assert!(stdout.contains(": ok\n"), "{stdout}");
         assert!(
-            stdout.contains(&format!("{task} (focus): antennas 1,2")),
+            stdout.contains(&format!("{task}: antennas 1,2")),
             "{stdout}"
         );
         assert!(stdout.contains("mode autoset-dense (1000)"), "{stdout}");

@@ -775,12 +775,32 @@ fn shipped(name: &str) -> PathBuf {
         .join(name)
 }
 
+/// `config/demo.toml` with its commented-out RF-Focus task block uncommented.
+fn demo_with_focus() -> Config {
+    let path = shipped("demo.toml");
+    let text = std::fs::read_to_string(&path).unwrap();
+    let marker = "# # RF-Focus over the belt";
+    let at = text.find(marker).expect("the commented focus block");
+    let block: String = text[at..]
+        .lines()
+        .map(|l| l.strip_prefix("# ").unwrap_or(l))
+        .map(|l| format!("{l}\n"))
+        .collect();
+    let full = format!("{}{block}", &text[..at]);
+    Config::from_toml_str(&full, &path, path.parent().unwrap()).unwrap()
+}
+
 #[test]
 fn the_shipped_files_load() {
     let gantry = Config::load(shipped("tagsight.toml")).unwrap();
     let kinds: Vec<TaskKind> = gantry.tasks.iter().map(Task::kind).collect();
     assert_eq!(kinds, [TaskKind::Reads, TaskKind::Focus]);
     let demo = Config::load(shipped("demo.toml")).unwrap();
+    let kinds: Vec<TaskKind> = demo.tasks.iter().map(Task::kind).collect();
+    assert_eq!(kinds, [TaskKind::Reads]);
+    // The demo's RF-Focus task is shipped commented out until the daemon runs it; it must
+    // stay a valid task for the scene.
+    let demo = demo_with_focus();
     let kinds: Vec<TaskKind> = demo.tasks.iter().map(Task::kind).collect();
     assert_eq!(kinds, [TaskKind::Reads, TaskKind::Focus]);
     // The demo describes the conveyor scene's hardware.
