@@ -475,3 +475,26 @@ fn services_named(prefix: &str) -> Vec<String> {
     .expect("list services");
     names
 }
+
+#[test]
+fn the_bundled_rfid_session_replays_through_the_daemon() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("replay/conveyor-2s-rfid");
+    let tmp = tempfile::tempdir().unwrap();
+    let p = prefix("bundled");
+    let cfg = config(tmp.path(), &p, "127.0.0.1", None);
+    let out = Command::new(BIN)
+        .arg("replay")
+        .arg(&dir)
+        .arg("--config")
+        .arg(&cfg)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let summary: Value = serde_json::from_slice(&out.stdout).unwrap();
+    let session = Session::open(&dir).unwrap();
+    let n = session.reads().len() as u64;
+    assert!(n > 100, "{n}");
+    assert_eq!(summary["reads_fed"].as_u64(), Some(n));
+    assert_eq!(summary["frames_fed"].as_u64(), Some(0), "RFID only");
+    assert_eq!(summary["results"][0].as_u64(), Some(n), "the reads task passed every read on");
+}
