@@ -489,12 +489,75 @@ fn the_bundled_rfid_session_replays_through_the_daemon() {
         .arg(&cfg)
         .output()
         .unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let summary: Value = serde_json::from_slice(&out.stdout).unwrap();
     let session = Session::open(&dir).unwrap();
     let n = session.reads().len() as u64;
     assert!(n > 100, "{n}");
     assert_eq!(summary["reads_fed"].as_u64(), Some(n));
     assert_eq!(summary["frames_fed"].as_u64(), Some(0), "RFID only");
-    assert_eq!(summary["results"][0].as_u64(), Some(n), "the reads task passed every read on");
+    assert_eq!(
+        summary["results"][0].as_u64(),
+        Some(n),
+        "the reads task passed every read on"
+    );
+}
+
+/// Waits until the daemon's log contains `what`.
+fn log_shows(log: &Mutex<String>, what: &str) {
+    let start = Instant::now();
+    while !log.lock().unwrap().contains(what) {
+        assert!(
+            start.elapsed() < Duration::from_secs(30),
+            "the log never showed {what:?}:\n{}",
+            log.lock().unwrap()
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+#[test]
+fn sighup_reloads_task_parameters_and_keeps_running_on_a_bad_file() {
+    let tmp = tempfile::tempdir().unwrap();
+    let p = prefix("hup");
+    let addr = format!("127.0.0.1:{}", free_port());
+    let cfg = config(tmp.path(), &p, &addr, None);
+    let node = node();
+    let status =
+        AnySubscriber::open_or_create(&node, &publish_settings(&p), PayloadKind::Status).unwrap();
+    let (d, log) = start_run(&cfg, &[]);
+    status_where(
+        &status,
+        Duration::from_secs(30),
+        &log,
+        "a first status",
+        |_| true,
+    );
+    send_signal(d.0.id(), "HUP");
+    log_shows(&log, "task parameters reloaded");
+    // A change a running `reads` task cannot take is refused, and said so.
+    let text = std::fs::read_to_string(&cfg).unwrap();
+    std::fs::write(
+        &cfg,
+        text.replace("kind = \"reads\"", "kind = \"reads\"\nantennas = [1]"),
+    )
+    .unwrap();
+    send_signal(d.0.id(), "HUP");
+    log_shows(&log, "take effect at the next start");
+    // A broken file is reported and the running configuration kept.
+    std::fs::write(&cfg, "[reader]\nnonsense = 1\n").unwrap();
+    send_signal(d.0.id(), "HUP");
+    log_shows(&log, "keeping the running one");
+    status_where(
+        &status,
+        Duration::from_secs(30),
+        &log,
+        "status after the reloads",
+        |_| true,
+    );
+    stop_cleanly(d, &log);
 }
