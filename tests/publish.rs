@@ -522,6 +522,30 @@ fn a_second_publisher_on_the_same_prefix_fails_naming_the_service() {
     );
 }
 
+#[test]
+fn a_late_subscriber_gets_the_newest_sample_from_the_history_without_a_new_send() {
+    let prefix = prefix("history");
+    let (handle, join) = PublisherThread::spawn(settings(&prefix)).expect("thread");
+    let node = node();
+    // An early subscriber sees both statuses go out, so the late one below connects after them.
+    let (_f0, early) = subscribe::<payload::StatusPayload>(&node, &prefix, PayloadKind::Status);
+    let mut s = status();
+    handle.try_send_status(s.clone());
+    s.uptime_ns += 1;
+    handle.try_send_status(s.clone());
+    assert_eq!(next(&early).header.sequence, 0);
+    assert_eq!(next(&early).header.sequence, 1);
+    let (_f1, late) = subscribe::<payload::StatusPayload>(&node, &prefix, PayloadKind::Status);
+    // Nothing more is published: the idle publisher thread connects the late subscriber and
+    // hands it the history (1 sample: the newest).
+    let got = next(&late);
+    assert_eq!(got.header.sequence, 1);
+    assert_eq!(payload::decode_status(&got).expect("decode").1, s);
+    assert!(drain(&late).is_empty(), "history holds one sample");
+    drop(handle);
+    join.join().expect("join");
+}
+
 // ---------------------------------------------------------------------------------------------
 // A subscriber that never reads
 // ---------------------------------------------------------------------------------------------

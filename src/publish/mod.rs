@@ -242,9 +242,13 @@ mod tests {
     #[test]
     fn the_pinned_iceoryx2_version_is_the_same_everywhere() {
         let cargo = include_str!("../../Cargo.toml");
+        let line = cargo
+            .lines()
+            .find(|l| l.starts_with("iceoryx2 ="))
+            .expect("Cargo.toml depends on iceoryx2");
         assert!(
-            cargo.contains(&format!("iceoryx2 = \"={ICEORYX2_VERSION}\"")),
-            "Cargo.toml pins another iceoryx2"
+            line.contains(&format!("\"={ICEORYX2_VERSION}\"")),
+            "Cargo.toml pins another iceoryx2: {line}"
         );
         let make = include_str!("../../Makefile");
         assert!(make.contains(&format!("ICEORYX2_VERSION := {ICEORYX2_VERSION}")));
