@@ -2,11 +2,13 @@
 //! monotonic clock just before it is handed over, received by a subscriber that polls without
 //! sleeping on another thread, which subtracts the stamp from the clock on arrival.
 //!
-//! Two paths, each over `SAMPLES` samples after `WARMUP` discarded ones, one sample every
+//! Three paths, each over `SAMPLES` samples after `WARMUP` discarded ones, one sample every
 //! `GAP` (so that each is measured alone, not behind a queue):
 //! - `publisher`: [`Publisher::publish`] called on the sending thread (encode + loan + send);
 //! - `thread`: [`PublishHandle::try_send`], through the bounded channel and the publisher
-//!   thread (what the daemon's tasks do).
+//!   thread (what the daemon's tasks do);
+//! - `same`: publish, then receive on the same thread: the IPC cost alone, no thread hand-over
+//!   and no scheduler in between (the floor of the other two).
 //!
 //! `cargo bench --bench ipc_latency` prints p50, p90, p99, p99.9 and the maximum per path, and
 //! how many samples the subscriber missed (sequence gaps; expected 0). Numbers go to
@@ -156,12 +158,49 @@ fn bench_thread(clock: &Arc<MonotonicClock>) {
     report("thread", measured);
 }
 
+fn bench_same_thread(clock: &Arc<MonotonicClock>) {
+    let prefix = prefix("same");
+    let mut publisher = Publisher::new(&PublishSettings {
+        prefix: prefix.clone(),
+        ..PublishSettings::default()
+    })
+    .expect("publisher");
+    let node = NodeBuilder::new()
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<ipc::Service>()
+        .expect("node");
+    let name = service_name(&prefix, PayloadKind::Read);
+    let service = node
+        .service_builder(&ServiceName::new(&name).expect("name"))
+        .publish_subscribe::<ReadPayload>()
+        .open()
+        .expect("open");
+    let sub = service.subscriber_builder().create().expect("subscriber");
+    let mut latencies = Vec::with_capacity(SAMPLES);
+    let mut missed = 0;
+    for i in 0..SAMPLES + WARMUP {
+        publisher.publish(&read(clock.now_ns())).expect("publish");
+        let Some(s) = sub.receive().expect("receive") else {
+            missed += 1;
+            continue;
+        };
+        let now = clock.now_ns();
+        if i >= WARMUP {
+            latencies.push(now.saturating_sub(u64::try_from(s.header.utc_ns).unwrap_or(0)));
+        }
+        drop(s);
+        std::thread::sleep(GAP);
+    }
+    report("same", Measured { latencies, missed });
+}
+
 fn main() {
     let clock = Arc::new(MonotonicClock::new());
     println!(
         "iceoryx2 {} reads service, {SAMPLES} samples per path after {WARMUP} warm-up, one per {GAP:?}",
         tagsight::publish::ICEORYX2_VERSION
     );
+    bench_same_thread(&clock);
     bench_publisher(&clock);
     bench_thread(&clock);
 }
