@@ -335,13 +335,15 @@ def main():
                     continue
                 got = True
                 try:
-                    line = decode(service, sample.payload().contents)
-                except DecodeError as e:
+                    # allow_nan=False: NaN/inf are never published; one here is a bad sample.
+                    line = json.dumps(decode(service, sample.payload().contents),
+                                      allow_nan=False)
+                except (DecodeError, ValueError) as e:
                     print(f"subscribe.py: {service}: skipped: {e}", file=sys.stderr)
                     continue
                 finally:
                     del sample
-                print(json.dumps(line), flush=True)
+                print(line, flush=True)
                 received += 1
                 if args.count is not None and received >= args.count:
                     break

@@ -13,7 +13,8 @@
 //!   simulated session directory on virtual time.
 //! - [`sim`]: the scene simulator.
 //! - [`cli`]: the subcommands of the `tagsight` binary (`emulate`, `inventory`, `decode`,
-//!   `replay`): their arguments and implementations. `src/main.rs` only parses and dispatches.
+//!   `replay`, `simulate`, `subscribe`): their arguments and implementations. `src/main.rs`
+//!   only parses and dispatches.
 
 pub mod cli;
 pub mod model;

@@ -24,7 +24,7 @@ pub mod thread;
 pub use payload::{PayloadKind, LAYOUT_VERSION};
 pub use publisher::Publisher;
 pub use subscriber::{AnySubscriber, Received};
-pub use thread::{PublishCounters, PublishHandle, PublisherThread, SendOutcome};
+pub use thread::{PublishCounters, PublishHandle, PublishStats, PublisherThread, SendOutcome};
 
 /// The iceoryx2 release the services are built with; a subscriber must use the same release
 /// (the Python package `iceoryx2==0.10.0`, the C/C++ bindings of 0.10.0).

@@ -112,6 +112,12 @@ impl PublishHandle {
     }
 }
 
+// Handles go to every task actor, on any thread.
+const _: fn() = || {
+    fn shareable<T: Send + Sync + Clone>() {}
+    shareable::<PublishHandle>();
+};
+
 /// What the thread did, returned when it ends.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub struct PublishStats {
