@@ -20,8 +20,8 @@
 //! - [`sim`]: the scene simulator.
 //! - [`record`]: a live reader and camera into a session directory (`tagsight record`).
 //! - [`cli`]: the subcommands of the `tagsight` binary (`emulate`, `inventory`, `decode`,
-//!   `replay`, `simulate`, `record`): their arguments and implementations. `src/main.rs` only
-//!   parses and dispatches.
+//!   `replay`, `simulate`, `record`, `subscribe`, `run`, `check-config`): their arguments and
+//!   implementations. `src/main.rs` only parses and dispatches.
 
 pub mod cli;
 pub mod config;

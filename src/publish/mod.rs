@@ -24,7 +24,7 @@ pub mod thread;
 pub use payload::{PayloadKind, LAYOUT_VERSION};
 pub use publisher::Publisher;
 pub use subscriber::{AnySubscriber, Received};
-pub use thread::{PublishCounters, PublishHandle, PublisherThread, SendOutcome};
+pub use thread::{PublishCounters, PublishHandle, PublishStats, PublisherThread, SendOutcome};
 
 /// The iceoryx2 release the services are built with; a subscriber must use the same release
 /// (the Python package `iceoryx2==0.10.0`, the C/C++ bindings of 0.10.0).
@@ -242,9 +242,13 @@ mod tests {
     #[test]
     fn the_pinned_iceoryx2_version_is_the_same_everywhere() {
         let cargo = include_str!("../../Cargo.toml");
+        let line = cargo
+            .lines()
+            .find(|l| l.starts_with("iceoryx2 ="))
+            .expect("Cargo.toml depends on iceoryx2");
         assert!(
-            cargo.contains(&format!("iceoryx2 = \"={ICEORYX2_VERSION}\"")),
-            "Cargo.toml pins another iceoryx2"
+            line.contains(&format!("\"={ICEORYX2_VERSION}\"")),
+            "Cargo.toml pins another iceoryx2: {line}"
         );
         let make = include_str!("../../Makefile");
         assert!(make.contains(&format!("ICEORYX2_VERSION := {ICEORYX2_VERSION}")));
