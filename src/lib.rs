@@ -11,6 +11,8 @@
 //! - [`source`]: where reads and frames come from; today [`source::replay`], a recorded or
 //!   simulated session directory on virtual time.
 //! - [`sim`]: the scene simulator.
+//! - [`vision`]: the OpenCV boundary: foreground (MOG2), Edge Boxes proposals, pixel -> world
+//!   on the belt plane, camera and belt calibration.
 //! - [`cli`]: the subcommands of the `tagsight` binary (`emulate`, `inventory`, `decode`,
 //!   `replay`): their arguments and implementations. `src/main.rs` only parses and dispatches.
 
@@ -20,3 +22,4 @@ pub mod model;
 pub mod results;
 pub mod sim;
 pub mod source;
+pub mod vision;

@@ -6,7 +6,7 @@ use std::process::ExitCode;
 
 use anyhow::Context;
 use clap::{Parser, Subcommand};
-use tagsight::cli::{decode, emulate, inventory, replay, simulate};
+use tagsight::cli::{calibrate, decode, emulate, inventory, replay, simulate};
 use tracing_subscriber::EnvFilter;
 
 /// Fuses an Impinj R420 RFID reader (LLRP) with a camera.
@@ -31,6 +31,9 @@ enum Command {
     /// Simulate a scene into a session directory: reader.pcap, video.avi, frames.csv,
     /// truth.json, manifest.toml.
     Simulate(simulate::SimulateArgs),
+    /// Calibrate the camera (intrinsics) or the belt plane from checkerboard images; writes a
+    /// TOML file and prints a JSON summary.
+    Calibrate(calibrate::CalibrateArgs),
 }
 
 fn main() -> ExitCode {
@@ -59,6 +62,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Inventory(args) => runtime()?.block_on(inventory::run(args))?,
         Command::Replay(args) => runtime()?.block_on(replay::run(args))?,
         Command::Simulate(args) => runtime()?.block_on(simulate::run(args))?,
+        Command::Calibrate(args) => calibrate::run(&args)?,
     }
     Ok(())
 }

@@ -6,9 +6,11 @@
 //! - [`decode`]: a raw LLRP byte stream or a pcap/pcapng of LLRP traffic, as JSON lines.
 //! - [`simulate`]: a scene turned into a session directory (pcap, video, truth).
 //! - [`replay`]: a session directory replayed on virtual time, summarised as JSON.
+//! - [`calibrate`]: camera intrinsics and the belt plane from checkerboard images.
 //!
 //! Data goes to stdout, one record a line; logs and diagnostics go to stderr.
 
+pub mod calibrate;
 pub mod decode;
 pub mod emulate;
 pub mod inventory;
@@ -78,6 +80,9 @@ pub enum CliError {
     /// file and the place in it).
     #[error(transparent)]
     Replay(#[from] crate::source::replay::ReplayError),
+    /// A calibration failed: the calibration's own message (it names the file or image).
+    #[error(transparent)]
+    Calibrate(#[from] crate::vision::calibrate::CalibrationError),
     /// Writing to stdout failed (other than the consumer going away, which ends quietly).
     #[error("writing output: {0}")]
     Output(std::io::Error),
