@@ -20,7 +20,7 @@ use tagsight::sim::scene::Scene;
 use tagsight::vision::edges::{gradient_edge_maps, EdgeParams};
 use tagsight::vision::foreground::{Foreground, ForegroundMask, ForegroundParams};
 use tagsight::vision::plane::{pixels_to_plane, CameraIntrinsics, PlanePose};
-use tagsight::vision::proposals::{ProposalParams, Proposer};
+use tagsight::vision::proposals::{EdgeBoxesParams, ProposalParams, Proposer};
 
 const FPS: f64 = 30.0;
 const T0: f64 = 4.0;
@@ -106,7 +106,11 @@ fn bench(c: &mut Criterion) {
         b.iter(|| black_box(gradient_edge_maps(frame, &unthinned, "frame")))
     });
 
-    let mut naive = Proposer::new(ProposalParams::default()).expect("Edge Boxes");
+    let mut naive = Proposer::new(ProposalParams {
+        edge_boxes: EdgeBoxesParams::default(),
+        ..ProposalParams::default()
+    })
+    .expect("Edge Boxes");
     g.bench_function("edge_boxes_naive_whole_frame", |b| {
         b.iter(|| black_box(naive.whole_frame(frame, "frame").expect("proposals")))
     });

@@ -23,7 +23,7 @@ use tagsight::sim::truth::Truth;
 use tagsight::source::replay::video::VideoReader;
 use tagsight::vision::foreground::{Foreground, ForegroundParams};
 use tagsight::vision::metrics::RecallCounter;
-use tagsight::vision::proposals::{ProposalParams, Proposer};
+use tagsight::vision::proposals::{EdgeBoxesParams, ProposalParams, Proposer};
 use tagsight::vision::PixelBox;
 
 /// The fast route's parameters as a file.
@@ -66,6 +66,7 @@ fn main() -> anyhow::Result<()> {
     // The naive route: OpenCV's Edge Boxes defaults over the whole frame, same edge map.
     let mut whole = Proposer::new(ProposalParams {
         top_k: 20,
+        edge_boxes: EdgeBoxesParams::default(),
         ..ProposalParams::default()
     })?;
     let k_max = *KS.iter().max().unwrap_or(&10);
@@ -88,7 +89,7 @@ fn main() -> anyhow::Result<()> {
             .frames
             .get(index as usize)
             .with_context(|| format!("truth.json has no frame {index}"))?;
-        if index % every == 0 {
+        if index.is_multiple_of(every) {
             let (w, h) = (f64::from(image.cols()), f64::from(image.rows()));
             let boxes: Vec<PixelBox> = frame_truth
                 .objects

@@ -174,7 +174,7 @@ fn camera(a: &CameraArgs) -> Result<serde_json::Value, CliError> {
         let mut video = VideoReader::open(&dir.join("video.avi"), true)?;
         let mut index = 0u64;
         while let Some(frame) = video.next_image()? {
-            if index % a.every == 0 {
+            if index.is_multiple_of(a.every) {
                 if let Some(img) = frame {
                     cal.add_view(&format!("frame {index}"), &img)?;
                 }

@@ -538,9 +538,9 @@ impl CameraCalibrator {
             criteria,
         )
         .cv(what, "calibrateCamera")?;
-        let kv = |r, c| k.at_2d::<f64>(r, c).map(|v| *v).cv(what, "Mat::at");
+        let kv = |r, c| k.at_2d::<f64>(r, c).copied().cv(what, "Mat::at");
         let dist: Vec<f64> = (0..5)
-            .map(|i| d.at::<f64>(i).map(|v| *v).unwrap_or(0.0))
+            .map(|i| d.at::<f64>(i).copied().unwrap_or(0.0))
             .collect();
         let intrinsics = CameraIntrinsics {
             width: w as u32,
@@ -569,7 +569,7 @@ impl CameraCalibrator {
             .enumerate()
             .map(|(i, name)| ViewReport {
                 name: name.clone(),
-                rms_px: per_view.at::<f64>(i as i32).map(|v| *v).unwrap_or(f64::NAN),
+                rms_px: per_view.at::<f64>(i as i32).copied().unwrap_or(f64::NAN),
             })
             .collect();
         Ok(CameraCalibration {

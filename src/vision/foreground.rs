@@ -148,6 +148,7 @@ pub struct Foreground {
     open: Option<Mat>,
     close: Option<Mat>,
     size: Option<(i32, i32)>,
+    typ: Option<i32>,
     frames: u64,
 }
 
@@ -194,6 +195,7 @@ impl Foreground {
             close: ellipse(params.close_px, params.scale)?,
             params,
             size: None,
+            typ: None,
             frames: 0,
         })
     }
@@ -213,7 +215,8 @@ impl Foreground {
     ///
     /// # Errors
     /// [`VisionError::EmptyImage`] / [`VisionError::ImageType`] for an unusable frame,
-    /// [`VisionError::ImageSize`] when its size differs from the first frame's,
+    /// [`VisionError::ImageSize`] / [`VisionError::ImageType`] when its size or element type
+    /// differs from the first frame's,
     /// [`VisionError::OpenCv`] if OpenCV fails. A rejected frame leaves the model unchanged.
     pub fn apply(&mut self, frame: &Mat, what: &str) -> Result<ForegroundMask, VisionError> {
         check_8bit(frame, what)?;
@@ -230,7 +233,16 @@ impl Foreground {
             }
             _ => {}
         }
-        // Channels must match too (MOG2 keeps one model layout).
+        // The element type must match too (MOG2 keeps one model layout per channel count).
+        if let Some(t) = self.typ {
+            if t != frame.typ() {
+                return Err(VisionError::ImageType {
+                    what: what.into(),
+                    found: super::type_name(frame.typ()),
+                    expected: "the element type of the first frame",
+                });
+            }
+        }
         let scale = self.params.scale;
         let small = if scale < 1.0 {
             let sw = ((f64::from(w) * scale).round() as i32).max(1);
@@ -258,6 +270,7 @@ impl Foreground {
         )
         .cv(what, "BackgroundSubtractorMOG2::apply")?;
         self.size = Some((w, h));
+        self.typ = Some(frame.typ());
         self.frames += 1;
 
         // Foreground only (shadows are 127).
@@ -431,6 +444,12 @@ mod tests {
         let err = fg.apply(&other, "frame 2").unwrap_err();
         assert!(matches!(err, VisionError::ImageSize { .. }), "{err}");
         assert!(err.to_string().contains("frame 2") && err.to_string().contains("320x240"));
+        let grey =
+            Mat::new_rows_cols_with_default(240, 320, core::CV_8UC1, Scalar::all(0.0)).unwrap();
+        assert!(matches!(
+            fg.apply(&grey, "frame 3"),
+            Err(VisionError::ImageType { .. })
+        ));
         let float =
             Mat::new_rows_cols_with_default(240, 320, core::CV_32FC3, Scalar::all(0.0)).unwrap();
         assert!(matches!(

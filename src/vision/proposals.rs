@@ -154,10 +154,16 @@ pub struct ProposalParams {
 }
 
 impl Default for ProposalParams {
+    /// OpenCV's Edge Boxes defaults except κ = 1.2 (paper and OpenCV: 1.5): the scale
+    /// penalty lowered so that a whole textured box outscores the patches of its own texture.
+    /// Tuned on simulated conveyor sessions by proposal recall (`docs/BENCHMARKS.md`).
     fn default() -> Self {
         Self {
             edges: EdgeParams::default(),
-            edge_boxes: EdgeBoxesParams::default(),
+            edge_boxes: EdgeBoxesParams {
+                kappa: 1.2,
+                ..EdgeBoxesParams::default()
+            },
             scale: 0.5,
             margin_px: 12.0,
             mask_dilate_px: 6.0,
