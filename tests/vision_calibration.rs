@@ -212,6 +212,12 @@ fn camera_calibration_recovers_the_conveyor_scene_intrinsics() {
         .views
         .iter()
         .all(|v| v.rms_px.is_finite() && v.rms_px < 0.5));
+    // View 0 faces the camera (tilt ~0); views 5-8 are tilted by 35° about one axis.
+    assert!(result.views[0].tilt_deg < 3.0, "{:?}", result.views[0]);
+    for v in &result.views[5..9] {
+        assert!((v.tilt_deg - 35.0).abs() < 3.0, "{v:?}");
+    }
+    assert!(!result.weak_geometry());
 }
 
 /// The conveyor belt at scene time 0 (no box in view yet) with a board lying on it, its
@@ -339,6 +345,7 @@ fn calibrate_commands_write_files_that_map_pixels_to_the_belt() {
     let summary: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert_eq!(summary["views_used"], 19);
     assert_eq!(summary["views_rejected"], 1);
+    assert_eq!(summary["weak_geometry"], false);
     assert!(summary["rms_reprojection_px"].as_f64().unwrap() < 0.3);
     let cam = CameraCalibration::load(&cam_file).unwrap();
     assert_eq!(cam.rejected, vec!["zz_no_board.png".to_string()]);

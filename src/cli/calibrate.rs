@@ -191,6 +191,13 @@ fn camera(a: &CameraArgs) -> Result<serde_json::Value, CliError> {
     }
     let result = cal.calibrate(a.fix_k3)?;
     result.save(&a.out)?;
+    let max_tilt = result.views.iter().map(|v| v.tilt_deg).fold(0.0, f64::max);
+    if result.weak_geometry() {
+        tracing::warn!(
+            "every view shows the board within {max_tilt:.1} deg of face-on: the focal length \
+             is poorly determined; add views with the board tilted by 20-45 deg"
+        );
+    }
     Ok(json!({
         "calibration": "camera",
         "source": source,
@@ -199,6 +206,8 @@ fn camera(a: &CameraArgs) -> Result<serde_json::Value, CliError> {
         "views_rejected": result.rejected.len(),
         "rms_reprojection_px": result.rms_reprojection_px,
         "worst_view_rms_px": result.views.iter().map(|v| v.rms_px).fold(0.0, f64::max),
+        "max_view_tilt_deg": max_tilt,
+        "weak_geometry": result.weak_geometry(),
         "intrinsics": result.intrinsics,
     }))
 }

@@ -44,6 +44,7 @@
 //! [[views]]
 //! name = "img_01.png"
 //! rms_px = 0.19
+//! tilt_deg = 24.5                # board normal vs optical axis; all small = focal length unknown
 //! ```
 //!
 //! Belt (`tagsight calibrate belt --out FILE`): `format = "tagsight-belt-calibration"`,
@@ -382,7 +383,14 @@ pub struct ViewReport {
     pub name: String,
     /// RMS distance between detected and reprojected corners, pixels.
     pub rms_px: f64,
+    /// Angle between the board's normal and the optical axis in this view, degrees. Zhang's
+    /// method needs views at different tilts: boards all seen nearly face-on leave the focal
+    /// length undetermined (a low RMS then proves nothing).
+    pub tilt_deg: f64,
 }
+
+/// Below this largest view tilt, degrees, [`CameraCalibration::weak_geometry`] is true.
+pub const MIN_USEFUL_TILT_DEG: f64 = 15.0;
 
 /// The result of [`CameraCalibrator::calibrate`]: the camera calibration file.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -563,6 +571,16 @@ impl CameraCalibrator {
                 problem: format!("RMS reprojection error {rms}"),
             });
         }
+        let tilt = |i: usize| -> f64 {
+            let Ok(r) = rvecs.get(i) else {
+                return f64::NAN;
+            };
+            let v: Vec<f64> = (0..3)
+                .map(|j| r.at::<f64>(j).copied().unwrap_or(f64::NAN))
+                .collect();
+            let rot = Rotation3::from_scaled_axis(Vector3::new(v[0], v[1], v[2]));
+            (rot * Vector3::z()).z.abs().min(1.0).acos().to_degrees()
+        };
         let views = self
             .names
             .iter()
@@ -570,6 +588,7 @@ impl CameraCalibrator {
             .map(|(i, name)| ViewReport {
                 name: name.clone(),
                 rms_px: per_view.at::<f64>(i as i32).copied().unwrap_or(f64::NAN),
+                tilt_deg: tilt(i),
             })
             .collect();
         Ok(CameraCalibration {
@@ -809,6 +828,12 @@ fn load_toml<T: serde::de::DeserializeOwned>(
 }
 
 impl CameraCalibration {
+    /// Whether every view saw the board nearly face-on (largest tilt under
+    /// [`MIN_USEFUL_TILT_DEG`]): the focal length is then poorly determined, whatever the RMS.
+    pub fn weak_geometry(&self) -> bool {
+        self.views.iter().map(|v| v.tilt_deg).fold(0.0, f64::max) < MIN_USEFUL_TILT_DEG
+    }
+
     /// Writes the file (module documentation).
     ///
     /// # Errors
