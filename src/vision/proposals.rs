@@ -345,6 +345,21 @@ impl Proposer {
                 expected_h: h,
             });
         }
+        if fg.regions.is_empty() {
+            return Ok(Vec::new());
+        }
+        if fg.mask.empty() || fg.mask.rows() < 1 || fg.mask.cols() < 1 {
+            return Err(VisionError::EmptyImage {
+                what: format!("{what}: foreground mask"),
+            });
+        }
+        if fg.mask.typ() != core::CV_8UC1 {
+            return Err(VisionError::ImageType {
+                what: format!("{what}: foreground mask"),
+                found: super::type_name(fg.mask.typ()),
+                expected: "CV_8UC1",
+            });
+        }
         let p = self.params;
         let s = p.scale;
         let min_area = (f64::from(p.edge_boxes.min_box_area) * s * s) as f32;
@@ -557,6 +572,20 @@ mod tests {
         assert!(matches!(
             p.whole_frame(&Mat::default(), "frame 8"),
             Err(VisionError::EmptyImage { .. })
+        ));
+        // An empty mask with regions, or one of the wrong type: errors, not panics.
+        let mut fg = mask_of(&truth, 0.5);
+        fg.mask = Mat::default();
+        assert!(matches!(
+            p.in_foreground(&img, &fg, "frame 10"),
+            Err(VisionError::EmptyImage { .. })
+        ));
+        let mut fg = mask_of(&truth, 0.5);
+        fg.mask =
+            Mat::new_rows_cols_with_default(120, 160, core::CV_32FC1, Scalar::all(1.0)).unwrap();
+        assert!(matches!(
+            p.in_foreground(&img, &fg, "frame 11"),
+            Err(VisionError::ImageType { .. })
         ));
         // A region reaching past the frame is clipped, not a panic.
         let mut fg = mask_of(&truth, 0.5);
