@@ -17,6 +17,7 @@ use opencv::imgcodecs;
 use tagsight::sim::camera::Camera;
 use tagsight::sim::render::Renderer;
 use tagsight::sim::scene::Scene;
+use tagsight::sim::video::VideoSink;
 use tagsight::sim::world::{Quad, Texture, WorldSnapshot};
 use tagsight::vision::calibrate::{
     calibrate_belt, BeltCalibration, Board, CalibrationError, CameraCalibration, CameraCalibrator,
@@ -350,6 +351,48 @@ fn calibrate_commands_write_files_that_map_pixels_to_the_belt() {
     let cam = CameraCalibration::load(&cam_file).unwrap();
     assert_eq!(cam.rejected, vec!["zz_no_board.png".to_string()]);
     assert!((cam.intrinsics.fx - 800.0).abs() < 4.0);
+
+    // The same views as a session's video (MJPG through the session writer): --session.
+    let session = dir.path().join("session");
+    std::fs::create_dir(&session).unwrap();
+    let mut sink = VideoSink::create(
+        session.join("video.avi"),
+        session.join("frames.csv"),
+        30.0,
+        camera.width,
+        camera.height,
+    )
+    .unwrap();
+    for (i, v) in calibration_views(&camera).iter().enumerate() {
+        sink.write(v, 1_700_000_000_000_000_000 + i as i64 * 33_333_333)
+            .unwrap();
+    }
+    sink.finish().unwrap();
+    let session_file = dir.path().join("camera_session.toml");
+    let out = run(&[
+        "calibrate",
+        "camera",
+        "--session",
+        session.to_str().unwrap(),
+        "--every",
+        "1",
+        "--board",
+        "9x6",
+        "--square-mm",
+        "25",
+        "--fix-k3",
+        "--out",
+        session_file.to_str().unwrap(),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let from_video = CameraCalibration::load(&session_file).unwrap();
+    assert_eq!(from_video.views.len(), 19);
+    assert_eq!(from_video.views[3].name, "frame 3");
+    assert!((from_video.intrinsics.fx - 800.0).abs() < 4.0);
 
     let (belt_img, camera) = belt_with_board(&scene, [-0.05, 0.02, 0.001], -0.3);
     let belt_png = dir.path().join("belt.png");
