@@ -292,9 +292,13 @@ impl Proposer {
         self.edge_boxes
             .get_bounding_boxes(edges, orientation, &mut boxes, &mut scores)
             .cv(what, "EdgeBoxes::getBoundingBoxes")?;
+        // Edge Boxes normalises a score by (w/2 + h/2)^-κ from a table whose entry 0 is
+        // infinite: a degenerate box in a tiny input comes out with an infinite or NaN score.
+        // Such boxes, and empty ones, are dropped.
         Ok(boxes
             .iter()
             .zip(scores.iter().chain(std::iter::repeat(0.0)))
+            .filter(|(r, s)| s.is_finite() && r.width > 0 && r.height > 0)
             .collect())
     }
 
@@ -603,6 +607,50 @@ mod tests {
             }),
             Err(VisionError::Parameter { name: "top_k", .. })
         ));
+    }
+
+    proptest::proptest! {
+        #![proptest_config(proptest::prelude::ProptestConfig::with_cases(24))]
+        /// Random small images (noise, stripes, blocks) and random regions, some reaching
+        /// past the frame: proposals or a typed error, never a crash, boxes inside the frame.
+        #[test]
+        fn random_images_and_regions_never_crash(
+            w in 1i32..90, h in 1i32..90, seed in 0u64..1000, kind in 0u8..3,
+            rx in -20.0f64..100.0, ry in -20.0f64..100.0, rw in 0.0f64..120.0, rh in 0.0f64..120.0,
+        ) {
+            let mut img = Mat::new_rows_cols_with_default(h, w, core::CV_8UC1, Scalar::all(0.0)).unwrap();
+            let mut rng = core::RNG::new(seed).unwrap();
+            match kind {
+                0 => rng.fill(&mut img, core::RNG_UNIFORM, &Scalar::all(0.0), &Scalar::all(255.0), false).unwrap(),
+                1 => {
+                    for c in (0..w).step_by(3) {
+                        imgproc::line(&mut img, core::Point::new(c, 0), core::Point::new(c, h), Scalar::all(255.0), 1, imgproc::LINE_8, 0).unwrap();
+                    }
+                }
+                _ => {
+                    imgproc::rectangle(&mut img, Rect::new(w / 4, h / 4, w / 2 + 1, h / 2 + 1), Scalar::all(200.0), -1, imgproc::LINE_8, 0).unwrap();
+                }
+            }
+            let params = ProposalParams { edge_boxes: EdgeBoxesParams { min_box_area: 20.0, ..EdgeBoxesParams::default() }, ..ProposalParams::default() };
+            let mut p = Proposer::new(params).unwrap();
+            for prop in p.whole_frame(&img, "random").unwrap() {
+                proptest::prop_assert!(prop.bbox.x0 >= 0.0 && prop.bbox.y0 >= 0.0);
+                proptest::prop_assert!(prop.bbox.x1 <= f64::from(w) && prop.bbox.y1 <= f64::from(h));
+            }
+            let mask = Mat::new_rows_cols_with_default((h + 1) / 2, (w + 1) / 2, core::CV_8UC1, Scalar::all(255.0)).unwrap();
+            let fg = ForegroundMask {
+                mask,
+                scale: 0.5,
+                frame_width: w,
+                frame_height: h,
+                regions: vec![Region { bbox: PixelBox { x0: rx, y0: ry, x1: rx + rw, y1: ry + rh }, area_px: rw * rh, centroid: [rx, ry] }],
+            };
+            for prop in p.in_foreground(&img, &fg, "random").unwrap() {
+                proptest::prop_assert!(prop.score.is_finite());
+                proptest::prop_assert!(prop.bbox.x0 >= 0.0 && prop.bbox.y0 >= 0.0);
+                proptest::prop_assert!(prop.bbox.x1 <= f64::from(w) && prop.bbox.y1 <= f64::from(h));
+            }
+        }
     }
 
     #[test]
