@@ -19,6 +19,8 @@
 //!   the publisher thread and a decoding subscriber (`docs/IPC.md`).
 //! - [`sim`]: the scene simulator.
 //! - [`record`]: a live reader and camera into a session directory (`tagsight record`).
+//! - [`vision`]: the OpenCV boundary: foreground (MOG2), Edge Boxes proposals, pixel -> world
+//!   on the belt plane, camera and belt calibration.
 //! - [`cli`]: the subcommands of the `tagsight` binary (`emulate`, `inventory`, `decode`,
 //!   `replay`, `simulate`, `record`, `subscribe`, `run`, `check-config`): their arguments and
 //!   implementations. `src/main.rs` only parses and dispatches.
@@ -34,3 +36,4 @@ pub mod results;
 pub mod sim;
 pub mod source;
 pub mod sync;
+pub mod vision;

@@ -7,7 +7,8 @@ use std::process::ExitCode;
 use anyhow::Context;
 use clap::{Parser, Subcommand};
 use tagsight::cli::{
-    check_config, decode, emulate, inventory, record, replay, run as daemon, simulate, subscribe,
+    calibrate, check_config, decode, emulate, inventory, record, replay, run as daemon, simulate,
+    subscribe,
 };
 use tracing_subscriber::EnvFilter;
 
@@ -44,6 +45,9 @@ enum Command {
     /// Print one JSON line per sample of one of the daemon's iceoryx2 services, until
     /// --count samples, --timeout, or SIGINT/SIGTERM.
     Subscribe(subscribe::SubscribeArgs),
+    /// Calibrate the camera (intrinsics) or the belt plane from checkerboard images; writes a
+    /// TOML file and prints a JSON summary.
+    Calibrate(calibrate::CalibrateArgs),
 }
 
 impl Command {
@@ -88,6 +92,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Simulate(args) => runtime()?.block_on(simulate::run(args))?,
         Command::Record(args) => runtime()?.block_on(record::run(args))?,
         Command::Subscribe(args) => subscribe::run(&args)?,
+        Command::Calibrate(args) => calibrate::run(&args)?,
     }
     Ok(())
 }

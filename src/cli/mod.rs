@@ -9,9 +9,11 @@
 //! - [`replay`]: a session directory replayed on virtual time, summarised as JSON.
 //! - [`record`]: a live reader and camera into a session directory.
 //! - [`subscribe`]: one of the daemon's iceoryx2 services, one JSON line per sample.
+//! - [`calibrate`]: camera intrinsics and the belt plane from checkerboard images.
 //!
 //! Data goes to stdout, one record a line; logs and diagnostics go to stderr.
 
+pub mod calibrate;
 pub mod check_config;
 pub mod decode;
 pub mod emulate;
@@ -96,6 +98,9 @@ pub enum CliError {
     /// the file).
     #[error(transparent)]
     Record(#[from] crate::record::RecordError),
+    /// A calibration failed: the calibration's own message (it names the file or image).
+    #[error(transparent)]
+    Calibrate(#[from] crate::vision::calibrate::CalibrationError),
     /// Writing to stdout failed (other than the consumer going away, which ends quietly).
     #[error("writing output: {0}")]
     Output(std::io::Error),
