@@ -539,4 +539,67 @@ fn reused_background_gives_the_same_bytes_as_a_fresh_draw() {
     // The boxes did move: the frames differ.
     let first = Renderer::new().render(&conveyor(0.0, -0.1)).unwrap();
     assert!(mean_abs_diff(&first, &reused) > 1.0);
+    // Illumination drifts between frames: the reused layer is scaled like a fresh draw.
+    let dimmer = WorldSnapshot {
+        illumination: 0.93,
+        ..conveyor(0.7, -0.1)
+    };
+    let reused = warm.render(&dimmer).unwrap();
+    let fresh = Renderer::new().render(&dimmer).unwrap();
+    assert_eq!(reused.data_bytes().unwrap(), fresh.data_bytes().unwrap());
+    let g = |img: &Mat| core::mean(img, &core::no_array()).unwrap()[1];
+    let unit = Renderer::new()
+        .render(&WorldSnapshot {
+            illumination: 1.0,
+            ..dimmer.clone()
+        })
+        .unwrap();
+    let ratio = g(&reused) / g(&unit);
+    assert!((ratio - 0.93).abs() < 0.01, "brightness ratio {ratio}");
+}
+
+#[test]
+fn a_large_surface_drawn_in_parts_does_not_depend_on_what_was_drawn_before() {
+    // A 3 x 2.4 m patterned desk (drawn tile by tile as it comes into view) seen from two
+    // places: the second view is the same bytes from a renderer that drew the first view
+    // before as from a fresh one.
+    let desk = Quad {
+        pose: Isometry3::identity(),
+        size: Vector2::new(3.0, 2.4),
+        texture: pattern(12),
+    };
+    let view = |x: f64| {
+        let mut s = snapshot(
+            camera(
+                Point3::new(x, -0.3, 1.0),
+                Point3::new(x, 0.0, 0.0),
+                Vector3::y(),
+                -0.05,
+            ),
+            vec![desk.clone()],
+            vec![],
+        );
+        s.noise_sigma = 2.0;
+        s
+    };
+    let mut warm = Renderer::new();
+    warm.render(&view(-0.8)).unwrap();
+    let later = warm.render(&view(0.6)).unwrap();
+    let fresh = Renderer::new().render(&view(0.6)).unwrap();
+    assert_eq!(later.data_bytes().unwrap(), fresh.data_bytes().unwrap());
+    // And the desk fills the view: no undrawn (black) texels show.
+    let mut dark = Mat::default();
+    imgproc::threshold(
+        &grey(&fresh),
+        &mut dark,
+        10.0,
+        255.0,
+        imgproc::THRESH_BINARY_INV,
+    )
+    .unwrap();
+    assert_eq!(
+        core::count_non_zero(&dark).unwrap(),
+        0,
+        "black texels in view"
+    );
 }

@@ -123,7 +123,8 @@ pub fn render(snapshot: &WorldSnapshot) -> Result<Mat, RenderError> {
 }
 
 /// A renderer with its caches: textures (per look and face size), the camera's undistortion
-/// map, scratch buffers and the noise table. Keep one per thread and reuse it across frames.
+/// map, scratch buffers, the noise table and the static layer. Keep one per thread and reuse it
+/// across frames.
 #[derive(Default)]
 pub struct Renderer {
     lens: Option<Lens>,
@@ -133,13 +134,20 @@ pub struct Renderer {
     background: Option<Background>,
 }
 
-/// The quads drawn for the last frame, at unit illumination: a static camera over a static
-/// belt (the conveyor scenes) redraws only the boxes, and the slow illumination drift is one
-/// gain applied to the cached layer (illumination is a global gain in [`shade`]).
+/// The quads drawn for the last frame, at unit illumination, and the same layer with the last
+/// frame's boxes drawn over it. A static camera over a static belt (the conveyor scenes)
+/// redraws only the boxes: the rectangles the previous boxes covered are restored from the
+/// quads' layer, the new boxes drawn, and illumination (a global gain, see [`shade`]) and
+/// sensor noise are applied in one pass into the output frame.
 struct Background {
     camera: Camera,
     quads: Vec<Quad>,
+    /// The quads alone.
     image: Mat,
+    /// The quads and the last frame's boxes, at unit illumination, no noise.
+    composite: Mat,
+    /// Where the last frame's boxes were drawn in `composite`.
+    dirty: Vec<Rect>,
 }
 
 impl Background {
@@ -162,6 +170,22 @@ impl Renderer {
     /// [`RenderError::Distortion`] for a lens model that cannot be inverted over the image,
     /// [`RenderError::OpenCv`] if OpenCV fails.
     pub fn render(&mut self, snapshot: &WorldSnapshot) -> Result<Mat, RenderError> {
+        let mut img = Mat::default();
+        self.render_into(snapshot, &mut img)?;
+        Ok(img)
+    }
+
+    /// As [`Renderer::render`], into `out`, whose buffer is reused when it already has the
+    /// camera's size and type (so a caller that recycles its frames allocates nothing per
+    /// frame). The bytes are the same as [`Renderer::render`] gives.
+    ///
+    /// # Errors
+    /// As [`Renderer::render`].
+    pub fn render_into(
+        &mut self,
+        snapshot: &WorldSnapshot,
+        out: &mut Mat,
+    ) -> Result<(), RenderError> {
         validate(snapshot)?;
         let cam = &snapshot.camera;
         let (w, h) = (cam.width as i32, cam.height as i32);
@@ -171,64 +195,77 @@ impl Renderer {
         };
         let lens = &*self.lens.insert(lens);
         self.scratch.ensure(w, h)?;
-        let frame = Frame {
-            camera: cam,
-            lens,
-            illumination: snapshot.illumination,
-        };
+        // Faces are drawn at unit illumination; the global gain is applied with the noise.
+        let frame = Frame { camera: cam, lens };
         let (quads, cuboids) = faces(snapshot);
-        if !self
-            .background
-            .as_ref()
-            .is_some_and(|bg| bg.matches(snapshot))
-        {
-            self.background = None;
-            let unit = Frame {
-                illumination: 1.0,
-                ..frame
-            };
-            let mut layer = Mat::new_rows_cols_with_default(h, w, core::CV_8UC3, Scalar::all(0.0))
-                .op("Mat::new")?;
-            for face in &quads {
-                draw_face(
-                    face,
-                    &unit,
-                    &mut self.textures,
-                    &mut self.scratch,
-                    &mut layer,
-                )?;
+        let bg = match self.background.take() {
+            Some(mut bg) if bg.matches(snapshot) => {
+                for r in bg.dirty.drain(..) {
+                    let src = bg.image.roi(r).op("roi")?;
+                    let mut dst = bg.composite.roi_mut(r).op("roi")?;
+                    src.copy_to(&mut dst).op("copyTo")?;
+                }
+                bg
             }
-            self.background = Some(Background {
-                camera: *cam,
-                quads: snapshot.quads.clone(),
-                image: layer,
-            });
-        }
-        let mut img = Mat::default();
-        if let Some(bg) = &self.background {
-            bg.image
-                .convert_to(&mut img, -1, snapshot.illumination, 0.0)
-                .op("Mat::convert_to")?;
-        }
+            _ => {
+                let mut layer =
+                    Mat::new_rows_cols_with_default(h, w, core::CV_8UC3, Scalar::all(0.0))
+                        .op("Mat::new")?;
+                for face in &quads {
+                    draw_face(
+                        face,
+                        &frame,
+                        &mut self.textures,
+                        &mut self.scratch,
+                        &mut layer,
+                    )?;
+                }
+                let composite = layer.try_clone().op("Mat::clone")?;
+                Background {
+                    camera: *cam,
+                    quads: snapshot.quads.clone(),
+                    image: layer,
+                    composite,
+                    dirty: Vec::new(),
+                }
+            }
+        };
+        let bg = self.background.insert(bg);
         for face in &cuboids {
-            draw_face(
+            if let Some(r) = draw_face(
                 face,
                 &frame,
                 &mut self.textures,
                 &mut self.scratch,
-                &mut img,
-            )?;
+                &mut bg.composite,
+            )? {
+                bg.dirty.push(r);
+            }
         }
-        if snapshot.noise_sigma > 0.0 {
+        if out.rows() != h || out.cols() != w || out.typ() != core::CV_8UC3 || !out.is_continuous()
+        {
+            *out = Mat::new_rows_cols_with_default(h, w, core::CV_8UC3, Scalar::all(0.0))
+                .op("Mat::new")?;
+        }
+        let noise = if snapshot.noise_sigma > 0.0 {
             let table = match self.noise.take() {
                 Some(t) if t.sigma == snapshot.noise_sigma => t,
                 _ => NoiseTable::new(snapshot.noise_sigma),
             };
-            let result = table.apply(&mut img, snapshot.noise_seed);
-            self.noise = Some(table);
-            result?;
-        }
-        Ok(img)
+            Some(&*self.noise.insert(table))
+        } else {
+            None
+        };
+        let src = bg.composite.data_bytes().op("Mat::data_bytes")?;
+        let dst = out.data_bytes_mut().op("Mat::data_bytes_mut")?;
+        expose(
+            src,
+            dst,
+            w as usize * 3,
+            snapshot.illumination as f32,
+            noise.map(|t| (t, snapshot.noise_seed)),
+        );
+        Ok(())
     }
 }
 
@@ -414,23 +451,24 @@ fn faces(s: &WorldSnapshot) -> (Vec<Face<'_>>, Vec<Face<'_>>) {
     (quads, out)
 }
 
-/// Brightness factor of a face: a mild shade from its angle to the camera and to a fixed light
-/// up and to the left of the camera, so that neighbouring faces of a box differ.
-fn shade(face: &Face<'_>, illumination: f64) -> f64 {
+/// Brightness factor of a face at unit illumination: a mild shade from its angle to the camera
+/// and to a fixed light up and to the left of the camera, so that neighbouring faces of a box
+/// differ. It is at most 1, so a shaded texel never saturates; the scene's illumination is a
+/// global gain on top of it, applied to the whole frame ([`expose`]).
+fn shade(face: &Face<'_>) -> f64 {
     let to_camera = -face.centre.normalize();
     let n = face.u.cross(&face.v);
     let facing = if n.dot(&to_camera) >= 0.0 { n } else { -n };
     let light = Vector3::new(-0.35, -0.75, -0.55).normalize();
     let cos_view = facing.dot(&to_camera).clamp(0.0, 1.0);
     let cos_light = facing.dot(&light).max(0.0);
-    illumination * (0.6 + 0.28 * cos_view + 0.12 * cos_light)
+    0.6 + 0.28 * cos_view + 0.12 * cos_light
 }
 
 /// Per-frame context of the face drawer.
 struct Frame<'a> {
     camera: &'a Camera,
     lens: &'a Lens,
-    illumination: f64,
 }
 
 #[derive(Clone, Copy)]
@@ -482,13 +520,15 @@ fn shoelace(pts: impl Iterator<Item = [f64; 2]> + Clone) -> f64 {
         .abs()
 }
 
+/// Draws `face` into `img`; returns the rectangle holding every pixel it may have changed
+/// (`None` when the face is not in view).
 fn draw_face(
     face: &Face<'_>,
     frame: &Frame<'_>,
     textures: &mut TextureCache,
     scratch: &mut Scratch,
     img: &mut Mat,
-) -> Result<(), RenderError> {
+) -> Result<Option<Rect>, RenderError> {
     let k = &frame.camera.intrinsics;
     let [hu, hv] = face.half;
     let corners = [[-hu, -hv], [hu, -hv], [hu, hv], [-hu, hv]].map(|ab| ClipVertex {
@@ -505,7 +545,7 @@ fn draw_face(
     ];
     let poly = clip(corners.to_vec(), &planes);
     if poly.is_empty() {
-        return Ok(());
+        return Ok(None);
     }
 
     // The outline in pixels, through the shared projection; dense where the lens bends edges.
@@ -514,7 +554,7 @@ fn draw_face(
     for (i, a) in poly.iter().enumerate() {
         let b = &poly[(i + 1) % poly.len()];
         let (Some(pa), Some(pb)) = (project(&a.p), project(&b.p)) else {
-            return Ok(());
+            return Ok(None);
         };
         let steps = if frame.lens.map.is_some() {
             ((pb - pa).norm() / OUTLINE_STEP_PX)
@@ -541,8 +581,10 @@ fn draw_face(
     let rx1 = ((x1.ceil() as i32) + 2).clamp(0, w);
     let ry1 = ((y1.ceil() as i32) + 2).clamp(0, h);
     if rx1 <= rx0 || ry1 <= ry0 {
-        return Ok(());
+        return Ok(None);
     }
+    // Every pixel this face may change lies in here.
+    let bbox = Rect::new(rx0, ry0, rx1 - rx0, ry1 - ry0);
     let to_poly = |ox: i32, oy: i32| -> CvVector<CvVector<Point>> {
         let scale = f64::from(1 << POLY_SHIFT);
         let pts: CvVector<Point> = outline
@@ -556,7 +598,7 @@ fn draw_face(
             .collect();
         CvVector::from_iter([pts])
     };
-    let factor = shade(face, frame.illumination);
+    let factor = shade(face);
 
     if let Texture::Solid { rgb } = face.texture {
         let c = |v: u8| (f64::from(v) * factor).min(255.0);
@@ -570,7 +612,7 @@ fn draw_face(
             Point::new(0, 0),
         )
         .op("fillPoly")?;
-        return Ok(());
+        return Ok(Some(bbox));
     }
 
     let tex = textures.get(face)?;
@@ -599,10 +641,32 @@ fn draw_face(
     // Ray (x, y, 1) in the camera frame -> plane (a, b, 1): inverse of [u v centre].
     let plane = Matrix3::from_columns(&[face.u, face.v, face.centre]);
     let Some(ray_to_plane) = plane.try_inverse() else {
-        return Ok(()); // The plane passes through the camera centre: seen edge-on.
+        return Ok(Some(bbox)); // The plane passes through the camera centre: seen edge-on.
     };
     let ray_to_tex = plane_to_tex * ray_to_plane;
-    let source = &tex.levels[level];
+    // The texels the visible part samples (bilinear neighbours and the outline's chords
+    // included), drawn if they are not yet.
+    let (mut t0, mut t1) = ([f64::MAX; 2], [f64::MIN; 2]);
+    for v in &poly {
+        let t = [
+            v.ab[0] * tex.ppm + f64::from(tex.width) / 2.0 - 0.5,
+            -v.ab[1] * tex.ppm + f64::from(tex.height) / 2.0 - 0.5,
+        ];
+        t0 = [t0[0].min(t[0]), t0[1].min(t[1])];
+        t1 = [t1[0].max(t[0]), t1[1].max(t[1])];
+    }
+    let margin = f64::from(4 * (1 << level) + 2);
+    let (nx, ny) = ((t0[0] - margin).floor(), (t0[1] - margin).floor());
+    let need = Rect::new(
+        nx.clamp(-1e6, 1e6) as i32,
+        ny.clamp(-1e6, 1e6) as i32,
+        ((t1[0] + margin).ceil() - nx).clamp(1.0, 2e6) as i32,
+        ((t1[1] + margin).ceil() - ny).clamp(1.0, 2e6) as i32,
+    );
+    tex.ensure(level, need)?;
+    let Some(source) = tex.levels.get(level) else {
+        return Err(invalid("texture".into(), "mip level out of range"));
+    };
     // Image pixel -> texel without distortion: one homography (the ROI offset is added per
     // strip); with distortion, normalised ray -> texel, applied to the undistortion map.
     let pixel_to_tex = match &frame.lens.map {
@@ -684,7 +748,7 @@ fn draw_face(
                 )
                 .op("warpPerspective")?;
             }
-            (None, None) => return Ok(()),
+            (None, None) => return Ok(Some(bbox)),
         }
         let mut mask = scratch.mask.roi_mut(rect).op("roi")?;
         mask.set_to(&Scalar::all(0.0), &core::no_array())
@@ -705,7 +769,7 @@ fn draw_face(
         let mut target = img.roi_mut(rect).op("roi")?;
         shaded.copy_to_masked(&mut target, &mask).op("copyTo")?;
     }
-    Ok(())
+    Ok(Some(bbox))
 }
 
 /// The x extent of a closed outline within the band lo <= y <= hi, if it enters the band.
@@ -910,9 +974,23 @@ fn undistort(k: &Intrinsics, u: f64, v: f64, start: (f64, f64)) -> Option<(f64, 
 // ---------------------------------------------------------------------------------------------
 // Textures
 
+/// Side of a texture tile, level-0 texels. Pattern textures with a side above
+/// [`TILED_MIN_SIDE`] are drawn tile by tile as the camera first sees each part (a desk of which
+/// the camera sees a fifth costs a fifth).
+const TILE_PX: i32 = 256;
+/// Pattern textures with both sides at most this are drawn whole on first use.
+const TILED_MIN_SIDE: i32 = 1024;
+/// Highest mip level drawn per tile; a face that needs a coarser level (a large surface far
+/// away) gets its texture drawn whole, once.
+const MAX_TILED_LEVEL: usize = 3;
+
 /// A generated texture: level 0 and its mip pyramid (each level half the previous, texel i of
-/// level l+1 centred on texel 2i of level l).
+/// level l+1 centred on texel 2i of level l). A large pattern is drawn lazily: each tile of each
+/// level when a face first samples it, from the pattern's marks alone, so that a texel's value
+/// does not depend on which frames were drawn before.
 struct TextureImage {
+    /// One image per level; for a lazily drawn texture, empty until a tile of the level is
+    /// drawn, then full size with undrawn tiles black.
     levels: Vec<Mat>,
     /// Level-0 texels per metre.
     ppm: f64,
@@ -921,6 +999,149 @@ struct TextureImage {
     height: i32,
     /// OpenCV border mode used when sampling (wrap for repeating patterns).
     border: i32,
+    /// What is still to be drawn of a lazily drawn texture; `None` once the texture is whole.
+    lazy: Option<LazyTexture>,
+}
+
+/// The pattern of a lazily drawn texture and which tiles of which level are drawn.
+struct LazyTexture {
+    pattern: PatternMarks,
+    /// Level sizes (level 0 first), texels.
+    sizes: Vec<Size>,
+    cols: i32,
+    rows: i32,
+    /// Per level, per tile (row-major): drawn yet?
+    ready: Vec<Vec<bool>>,
+}
+
+/// Sizes of a mip pyramid as [`imgproc::pyr_down`] makes it, down to the first level with a
+/// side under 32 texels.
+fn pyramid_sizes(width: i32, height: i32) -> Vec<Size> {
+    let mut sizes = vec![Size::new(width, height)];
+    while let Some(&last) = sizes.last() {
+        if last.width < 32 || last.height < 32 {
+            break;
+        }
+        sizes.push(Size::new((last.width + 1) / 2, (last.height + 1) / 2));
+    }
+    sizes
+}
+
+/// `base` and its mip pyramid.
+fn pyramid(base: Mat) -> Result<Vec<Mat>, RenderError> {
+    let mut levels = vec![base];
+    while let Some(last) = levels.last() {
+        if last.cols() < 32 || last.rows() < 32 {
+            break;
+        }
+        let mut next = Mat::default();
+        imgproc::pyr_down(last, &mut next, Size::default(), core::BORDER_DEFAULT).op("pyrDown")?;
+        levels.push(next);
+    }
+    Ok(levels)
+}
+
+impl TextureImage {
+    /// Makes sure that the texels of `level` covering `need` (a rectangle in level-0 texels;
+    /// past the edges of a repeating texture it wraps) are drawn.
+    fn ensure(&mut self, level: usize, need: Rect) -> Result<(), RenderError> {
+        let Some(lazy) = self.lazy.as_mut() else {
+            return Ok(());
+        };
+        if level > MAX_TILED_LEVEL {
+            let full = pattern_image(&lazy.pattern, self.width, self.height)?;
+            self.levels = pyramid(full)?;
+            self.lazy = None;
+            return Ok(());
+        }
+        let (Some(size), Some(ready), Some(image)) = (
+            lazy.sizes.get(level).copied(),
+            lazy.ready.get_mut(level),
+            self.levels.get_mut(level),
+        ) else {
+            return Err(invalid("texture".into(), "mip level out of range"));
+        };
+        if image.empty() {
+            *image = Mat::new_rows_cols_with_default(
+                size.height,
+                size.width,
+                core::CV_8UC3,
+                Scalar::all(0.0),
+            )
+            .op("Mat::new")?;
+        }
+        let wrap = self.border == core::BORDER_WRAP;
+        let span = |lo: i32, len: i32, side: i32, tiles: i32| {
+            if wrap && (lo < 0 || lo + len > side) {
+                (0, tiles - 1)
+            } else {
+                (
+                    (lo.max(0) / TILE_PX).min(tiles - 1),
+                    ((lo + len - 1).clamp(0, side - 1) / TILE_PX).min(tiles - 1),
+                )
+            }
+        };
+        let (tx0, tx1) = span(need.x, need.width, self.width, lazy.cols);
+        let (ty0, ty1) = span(need.y, need.height, self.height, lazy.rows);
+        for ty in ty0..=ty1 {
+            for tx in tx0..=tx1 {
+                let Some(done) = ready.get_mut((ty * lazy.cols + tx) as usize) else {
+                    continue;
+                };
+                if !*done {
+                    draw_tile(&lazy.pattern, self.width, self.height, level, tx, ty, image)?;
+                    *done = true;
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Draws tile (`tx`, `ty`) of mip `level` of a `width` × `height` pattern into `image` (that
+/// level, full size): the tile plus a margin is drawn at level 0 from the pattern's marks and
+/// reduced with the same `pyrDown` steps as the whole pyramid. The margin is a multiple of
+/// 2^level (so the reduced texels line up with the whole pyramid's) and wider than what the
+/// edge of the drawn patch disturbs (drawing clipped there, then the reflected border of each
+/// reduction: under 3 texels of each level).
+fn draw_tile(
+    pattern: &PatternMarks,
+    width: i32,
+    height: i32,
+    level: usize,
+    tx: i32,
+    ty: i32,
+    image: &mut Mat,
+) -> Result<(), RenderError> {
+    let scale = 1i32 << level;
+    let margin = 16 + 4 * scale;
+    let tile =
+        Rect::new(tx * TILE_PX, ty * TILE_PX, TILE_PX, TILE_PX) & Rect::new(0, 0, width, height);
+    let x0 = (tile.x - margin).max(0);
+    let y0 = (tile.y - margin).max(0);
+    let x1 = (tile.x + tile.width + margin).min(width);
+    let y1 = (tile.y + tile.height + margin).min(height);
+    let mut patch = Mat::new_rows_cols_with_default(y1 - y0, x1 - x0, core::CV_8UC3, pattern.base)
+        .op("Mat::new")?;
+    draw_marks(pattern, &mut patch, Point::new(x0, y0))?;
+    for _ in 0..level {
+        let mut next = Mat::default();
+        imgproc::pyr_down(&patch, &mut next, Size::default(), core::BORDER_DEFAULT)
+            .op("pyrDown")?;
+        patch = next;
+    }
+    // The tile at `level`, in that level's texels and in the reduced patch's.
+    let (lx0, ly0) = (tile.x / scale, tile.y / scale);
+    let lx1 = ((tile.x + tile.width + scale - 1) / scale).min(image.cols());
+    let ly1 = ((tile.y + tile.height + scale - 1) / scale).min(image.rows());
+    let dst = Rect::new(lx0, ly0, lx1 - lx0, ly1 - ly0);
+    let src = Rect::new(lx0 - x0 / scale, ly0 - y0 / scale, dst.width, dst.height);
+    if dst.width <= 0 || dst.height <= 0 {
+        return Ok(());
+    }
+    let from = patch.roi(src).op("roi")?;
+    let mut to = image.roi_mut(dst).op("roi")?;
+    from.copy_to(&mut to).op("copyTo")
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -948,8 +1169,9 @@ struct TextureCache {
 }
 
 impl TextureCache {
-    /// The texture of `face` (not Solid), generated on first use.
-    fn get(&mut self, face: &Face<'_>) -> Result<&TextureImage, RenderError> {
+    /// The texture of `face` (not Solid), created on first use: whole for small patterns and
+    /// checkerboards, tile by tile ([`TextureImage::ensure`]) for large patterns.
+    fn get(&mut self, face: &Face<'_>) -> Result<&mut TextureImage, RenderError> {
         let (fw, fh) = (2.0 * face.half[0], 2.0 * face.half[1]);
         let (key, ppm) = match *face.texture {
             Texture::Solid { .. } => {
@@ -1018,49 +1240,62 @@ impl TextureCache {
             }
         };
         if !self.map.contains_key(&key) {
-            let base = match key {
+            let (width, height, border, levels, lazy) = match key {
                 TextureKey::Pattern {
                     seed,
                     rgb,
                     contrast_bits,
                     width,
                     height,
-                } => pattern(
-                    seed,
-                    rgb,
-                    f64::from_bits(contrast_bits),
-                    width,
-                    height,
-                    PATTERN_PPM,
-                )?,
+                } => {
+                    let marks = pattern_marks(
+                        seed,
+                        rgb,
+                        f64::from_bits(contrast_bits),
+                        width,
+                        height,
+                        PATTERN_PPM,
+                    )?;
+                    let border = if width == PATTERN_TILE_PX || height == PATTERN_TILE_PX {
+                        core::BORDER_WRAP
+                    } else {
+                        core::BORDER_REPLICATE
+                    };
+                    if width > TILED_MIN_SIDE || height > TILED_MIN_SIDE {
+                        let sizes = pyramid_sizes(width, height);
+                        let (cols, rows) = (
+                            (width + TILE_PX - 1) / TILE_PX,
+                            (height + TILE_PX - 1) / TILE_PX,
+                        );
+                        let lazy = LazyTexture {
+                            ready: vec![vec![false; (cols * rows) as usize]; sizes.len()],
+                            pattern: marks,
+                            sizes,
+                            cols,
+                            rows,
+                        };
+                        let levels = vec![Mat::default(); lazy.sizes.len()];
+                        (width, height, border, levels, Some(lazy))
+                    } else {
+                        let levels = pyramid(pattern_image(&marks, width, height)?)?;
+                        (width, height, border, levels, None)
+                    }
+                }
                 TextureKey::Checkerboard {
                     cols,
                     rows,
                     square_px,
                     width,
                     height,
-                } => checkerboard(cols, rows, square_px, width, height)?,
-            };
-            let border = match key {
-                TextureKey::Pattern { width, height, .. }
-                    if width == PATTERN_TILE_PX || height == PATTERN_TILE_PX =>
-                {
-                    core::BORDER_WRAP
+                } => {
+                    let levels = pyramid(checkerboard(cols, rows, square_px, width, height)?)?;
+                    (width, height, core::BORDER_REPLICATE, levels, None)
                 }
-                _ => core::BORDER_REPLICATE,
             };
-            let (width, height) = (base.cols(), base.rows());
-            let mut levels = vec![base];
-            while let Some(last) = levels.last() {
-                if last.cols() < 32 || last.rows() < 32 {
-                    break;
-                }
-                let mut next = Mat::default();
-                imgproc::pyr_down(last, &mut next, Size::default(), core::BORDER_DEFAULT)
-                    .op("pyrDown")?;
-                levels.push(next);
-            }
-            let bytes: usize = levels.iter().map(|m| m.total() * 3).sum();
+            let bytes: usize = pyramid_sizes(width, height)
+                .iter()
+                .map(|s| s.width as usize * s.height as usize * 3)
+                .sum();
             if self.bytes + bytes > TEXTURE_CACHE_BYTES {
                 self.map.clear();
                 self.bytes = 0;
@@ -1074,11 +1309,12 @@ impl TextureCache {
                     width,
                     height,
                     border,
+                    lazy,
                 },
             );
         }
         self.map
-            .get(&key)
+            .get_mut(&key)
             .ok_or(invalid("texture".into(), "cache lost an entry"))
     }
 }
@@ -1134,26 +1370,58 @@ fn mix(mut z: u64) -> u64 {
     z ^ (z >> 31)
 }
 
-/// A deterministic surface around `rgb`: blobs, strokes, print-like text, labels and bar codes,
-/// sized in millimetres so that a box and a belt look alike at the same distance, with plenty of
-/// corners for FAST/ORB and edges for Edge Boxes. A side of `PATTERN_TILE_PX` repeats
-/// seamlessly (marks crossing it are drawn on both sides).
-fn pattern(
+/// One mark of a pattern, in level-0 texels.
+enum Mark {
+    Ellipse {
+        centre: Point,
+        axes: Size,
+        angle: f64,
+    },
+    Line {
+        a: Point,
+        b: Point,
+        thickness: i32,
+    },
+    Rectangle {
+        rect: Rect,
+        thickness: i32,
+    },
+    Text {
+        text: String,
+        origin: Point,
+        font: i32,
+        scale: f64,
+        thickness: i32,
+    },
+}
+
+/// A mark where it is drawn (a mark that crosses the seam of a repeating texture is placed on
+/// both sides), with its colour and the rectangle that holds every texel it touches.
+struct Placed {
+    mark: Mark,
+    colour: Scalar,
+    bounds: Rect,
+}
+
+/// A pattern texture as marks over a base colour, in drawing order.
+struct PatternMarks {
+    base: Scalar,
+    marks: Vec<Placed>,
+}
+
+/// The marks of a deterministic surface around `rgb`: blobs, strokes, print-like text, labels
+/// and bar codes, sized in millimetres so that a box and a belt look alike at the same
+/// distance, with plenty of corners for FAST/ORB and edges for Edge Boxes. A side of
+/// `PATTERN_TILE_PX` repeats seamlessly (marks crossing it are placed on both sides).
+fn pattern_marks(
     seed: u64,
     rgb: [u8; 3],
     contrast: f64,
     width: i32,
     height: i32,
     ppm: f64,
-) -> Result<Mat, RenderError> {
+) -> Result<PatternMarks, RenderError> {
     let base = [f64::from(rgb[2]), f64::from(rgb[1]), f64::from(rgb[0])];
-    let mut m = Mat::new_rows_cols_with_default(
-        height,
-        width,
-        core::CV_8UC3,
-        Scalar::new(base[0], base[1], base[2], 0.0),
-    )
-    .op("Mat::new")?;
     let mut rng = SplitMix64(seed);
     let mm = ppm / 1000.0; // texels per millimetre
     let area_m2 = f64::from(width) * f64::from(height) / (ppm * ppm);
@@ -1188,6 +1456,24 @@ fn pattern(
         )
     };
     let px = |v_mm: f64| ((v_mm * mm).round() as i32).max(1);
+    let texture = Rect::new(0, 0, width, height);
+    let mut marks = Vec::new();
+    // Places `mark` at every offset where it touches the texture; `bounds` is its box at
+    // offset zero.
+    let mut place = |mark: &dyn Fn(Point) -> Mark, colour: Scalar, bounds: Rect| {
+        for &o in &offsets {
+            let b = Rect::new(bounds.x + o.x, bounds.y + o.y, bounds.width, bounds.height);
+            if (b & texture).area() > 0 {
+                marks.push(Placed {
+                    mark: mark(o),
+                    colour,
+                    bounds: b,
+                });
+            }
+        }
+    };
+    // AA edges and rounding reach a texel or two past the geometry.
+    let pad = |r: Rect, by: i32| Rect::new(r.x - by, r.y - by, r.width + 2 * by, r.height + 2 * by);
 
     // Soft blobs: stains, shadows of the weave.
     for _ in 0..count(40.0) {
@@ -1195,21 +1481,16 @@ fn pattern(
         let axes = Size::new(px(rng.range(8.0, 50.0)), px(rng.range(5.0, 30.0)));
         let angle = rng.range(0.0, 180.0);
         let colour = ink(&mut rng, (0.15, 0.5));
-        for o in &offsets {
-            imgproc::ellipse(
-                &mut m,
-                c + *o,
+        let r = axes.width.max(axes.height);
+        place(
+            &|o| Mark::Ellipse {
+                centre: c + o,
                 axes,
                 angle,
-                0.0,
-                360.0,
-                colour,
-                -1,
-                imgproc::LINE_AA,
-                0,
-            )
-            .op("ellipse")?;
-        }
+            },
+            colour,
+            pad(Rect::new(c.x - r, c.y - r, 2 * r + 1, 2 * r + 1), 3),
+        );
     }
     // Strokes and scuffs.
     for _ in 0..count(25.0) {
@@ -1219,18 +1500,21 @@ fn pattern(
         let b = a + Point::new((len * dir.cos()) as i32, (len * dir.sin()) as i32);
         let thickness = px(rng.range(1.0, 4.0));
         let colour = ink(&mut rng, (0.4, 0.9));
-        for o in &offsets {
-            imgproc::line(
-                &mut m,
-                a + *o,
-                b + *o,
-                colour,
+        let bounds = Rect::new(
+            a.x.min(b.x),
+            a.y.min(b.y),
+            (a.x - b.x).abs() + 1,
+            (a.y - b.y).abs() + 1,
+        );
+        place(
+            &|o| Mark::Line {
+                a: a + o,
+                b: b + o,
                 thickness,
-                imgproc::LINE_AA,
-                0,
-            )
-            .op("line")?;
-        }
+            },
+            colour,
+            pad(bounds, thickness + 3),
+        );
     }
     // Labels: filled rectangles, some with a frame.
     for _ in 0..count(60.0) {
@@ -1238,10 +1522,15 @@ fn pattern(
         let size = Size::new(px(rng.range(4.0, 25.0)), px(rng.range(4.0, 18.0)));
         let colour = ink(&mut rng, (0.5, 1.0));
         let thickness = if rng.unit() < 0.3 { px(1.0) } else { -1 };
-        for o in &offsets {
-            let r = Rect::new(p.x + o.x, p.y + o.y, size.width, size.height);
-            imgproc::rectangle(&mut m, r, colour, thickness, imgproc::LINE_8, 0).op("rectangle")?;
-        }
+        let rect = Rect::new(p.x, p.y, size.width, size.height);
+        place(
+            &|o| Mark::Rectangle {
+                rect: Rect::new(rect.x + o.x, rect.y + o.y, rect.width, rect.height),
+                thickness,
+            },
+            colour,
+            pad(rect, thickness.max(1) + 2),
+        );
     }
     // Bar codes: runs of thin bars.
     for _ in 0..count(12.0) {
@@ -1251,10 +1540,15 @@ fn pattern(
         let mut x = 0;
         for _ in 0..(6 + (rng.next_u64() % 10) as i32) {
             let bar_w = px(rng.range(0.6, 2.5));
-            for o in &offsets {
-                let r = Rect::new(p.x + x + o.x, p.y + o.y, bar_w, bar_h);
-                imgproc::rectangle(&mut m, r, colour, -1, imgproc::LINE_8, 0).op("rectangle")?;
-            }
+            let rect = Rect::new(p.x + x, p.y, bar_w, bar_h);
+            place(
+                &|o| Mark::Rectangle {
+                    rect: Rect::new(rect.x + o.x, rect.y + o.y, rect.width, rect.height),
+                    thickness: -1,
+                },
+                colour,
+                pad(rect, 2),
+            );
             x += bar_w + px(rng.range(0.6, 2.5));
         }
     }
@@ -1274,68 +1568,236 @@ fn pattern(
         } else {
             imgproc::FONT_HERSHEY_DUPLEX
         };
-        for o in &offsets {
-            imgproc::put_text(
-                &mut m,
-                &text,
-                p + *o,
+        let scale = height_px / 22.0;
+        let mut baseline = 0;
+        let size = imgproc::get_text_size(&text, font, scale, thickness, &mut baseline)
+            .op("getTextSize")?;
+        // The text's box from its bottom-left origin: up by its height, down by the baseline
+        // (descenders), plus the stroke on every side.
+        let bounds = Rect::new(
+            p.x,
+            p.y - size.height,
+            size.width,
+            size.height + baseline.max(0),
+        );
+        place(
+            &|o| Mark::Text {
+                text: text.clone(),
+                origin: p + o,
                 font,
-                height_px / 22.0,
-                colour,
+                scale,
                 thickness,
+            },
+            colour,
+            pad(bounds, 2 * thickness + 4),
+        );
+    }
+    Ok(PatternMarks {
+        base: Scalar::new(base[0], base[1], base[2], 0.0),
+        marks,
+    })
+}
+
+/// Draws every mark of `pattern` that touches `patch`, which holds the texture's texels from
+/// `origin` on.
+fn draw_marks(pattern: &PatternMarks, patch: &mut Mat, origin: Point) -> Result<(), RenderError> {
+    let area = Rect::new(origin.x, origin.y, patch.cols(), patch.rows());
+    for placed in &pattern.marks {
+        if (placed.bounds & area).area() <= 0 {
+            continue;
+        }
+        let colour = placed.colour;
+        let shift = |p: Point| p - origin;
+        match &placed.mark {
+            Mark::Ellipse {
+                centre,
+                axes,
+                angle,
+            } => imgproc::ellipse(
+                patch,
+                shift(*centre),
+                *axes,
+                *angle,
+                0.0,
+                360.0,
+                colour,
+                -1,
+                imgproc::LINE_AA,
+                0,
+            )
+            .op("ellipse")?,
+            Mark::Line { a, b, thickness } => imgproc::line(
+                patch,
+                shift(*a),
+                shift(*b),
+                colour,
+                *thickness,
+                imgproc::LINE_AA,
+                0,
+            )
+            .op("line")?,
+            Mark::Rectangle { rect, thickness } => imgproc::rectangle(
+                patch,
+                Rect::new(
+                    rect.x - origin.x,
+                    rect.y - origin.y,
+                    rect.width,
+                    rect.height,
+                ),
+                colour,
+                *thickness,
+                imgproc::LINE_8,
+                0,
+            )
+            .op("rectangle")?,
+            Mark::Text {
+                text,
+                origin: at,
+                font,
+                scale,
+                thickness,
+            } => imgproc::put_text(
+                patch,
+                text,
+                shift(*at),
+                *font,
+                *scale,
+                colour,
+                *thickness,
                 imgproc::LINE_AA,
                 false,
             )
-            .op("putText")?;
+            .op("putText")?,
         }
     }
+    Ok(())
+}
+
+/// The whole texture of `pattern`, `width` × `height` texels.
+fn pattern_image(pattern: &PatternMarks, width: i32, height: i32) -> Result<Mat, RenderError> {
+    let mut m = Mat::new_rows_cols_with_default(height, width, core::CV_8UC3, pattern.base)
+        .op("Mat::new")?;
+    draw_marks(pattern, &mut m, Point::new(0, 0))?;
     Ok(m)
+}
+
+/// A deterministic surface around `rgb` (see [`pattern_marks`]), drawn whole.
+#[cfg(test)]
+fn pattern(
+    seed: u64,
+    rgb: [u8; 3],
+    contrast: f64,
+    width: i32,
+    height: i32,
+    ppm: f64,
+) -> Result<Mat, RenderError> {
+    pattern_image(
+        &pattern_marks(seed, rgb, contrast, width, height, ppm)?,
+        width,
+        height,
+    )
 }
 
 // ---------------------------------------------------------------------------------------------
 // Sensor noise
 
-/// Gaussian noise of one σ, as a table of 65,536 equiprobable integer values (the normal
-/// quantiles round(σ·Φ⁻¹((i + ½)/65536))): one 64-bit draw gives four samples.
+/// Length of the noise table, samples (1 MiB): large beside a frame's row (at most
+/// 3 × [`MAX_IMAGE_SIDE`] bytes), so that rows drawn at random offsets rarely overlap.
+const NOISE_TABLE_LEN: usize = 1 << 20;
+
+/// Gaussian sensor noise of one σ: a table of [`NOISE_TABLE_LEN`] independent samples, each
+/// one of 65,536 equiprobable integer values (the normal quantiles round(σ·Φ⁻¹((i + ½)/65536)),
+/// clamped to ±127 DN), drawn once with a SplitMix64 seeded by σ. A frame's rows each read the
+/// table from an offset drawn from the frame's noise seed: every pixel's noise is one of the
+/// table's independent samples, two pixels share a sample only when their rows' offsets happen
+/// to line up (a chance of about 1 in 2^20 for a given pair of rows and columns), and
+/// applying it is a streaming add that the compiler vectorises.
 struct NoiseTable {
     sigma: f64,
-    values: Vec<i16>,
+    values: Vec<i8>,
 }
 
 impl NoiseTable {
     fn new(sigma: f64) -> Self {
-        let values = (0..65536u32)
+        let quantiles: Vec<i8> = (0..65536u32)
             .map(|i| {
                 let z = inverse_normal_cdf((f64::from(i) + 0.5) / 65536.0);
-                (sigma * z).round().clamp(-255.0, 255.0) as i16
+                (sigma * z).round().clamp(-127.0, 127.0) as i8
             })
             .collect();
+        let mut rng = SplitMix64(mix(sigma.to_bits() ^ 0x6E6F_6973_6520_7462));
+        let mut values = vec![0i8; NOISE_TABLE_LEN];
+        for quad in values.chunks_exact_mut(4) {
+            let r = rng.next_u64();
+            for (k, v) in quad.iter_mut().enumerate() {
+                *v = quantiles[((r >> (16 * k)) & 0xFFFF) as usize];
+            }
+        }
         Self { sigma, values }
     }
 
-    /// Adds independent noise to every byte of `img` (which must be continuous), seeded by
-    /// `seed`, saturating at 0 and 255.
-    fn apply(&self, img: &mut Mat, seed: u64) -> Result<(), RenderError> {
-        let bytes = img.data_bytes_mut().op("Mat::data_bytes_mut")?;
-        let mut rng = SplitMix64(seed);
-        let table = &self.values[..65536];
-        // Two passes per block: draw (table lookups), then a saturating add that the compiler
-        // vectorises. Done in one loop, the clamp becomes branches that random noise
-        // mispredicts, at ten times the cost.
-        const BLOCK: usize = 4096;
-        let mut noise = [0i16; BLOCK];
-        for block in bytes.chunks_mut(BLOCK) {
-            for quad in noise[..block.len().next_multiple_of(4)].chunks_exact_mut(4) {
-                let r = rng.next_u64();
-                for (k, n) in quad.iter_mut().enumerate() {
-                    *n = table[((r >> (16 * k)) & 0xFFFF) as usize];
-                }
-            }
-            for (b, n) in block.iter_mut().zip(&noise) {
-                *b = (i16::from(*b) + n).clamp(0, 255) as u8;
+    /// The noise for one row of `len` bytes, from the frame's generator.
+    fn row(&self, rng: &mut SplitMix64, len: usize) -> &[i8] {
+        let span = (self.values.len().saturating_sub(len) + 1) as u64;
+        let start = (rng.next_u64() % span) as usize;
+        self.values.get(start..start + len).unwrap_or(&[])
+    }
+}
+
+/// The camera's exposure of a frame: every byte of `src` (rows of `row_len` bytes) times the
+/// illumination `gain`, rounded, plus the sensor noise seeded by the frame's seed, saturated
+/// to 0..=255 into `dst`. Illumination is a global gain in the shading model, so the faces are
+/// drawn at unit illumination and scaled here once, with the noise.
+///
+/// For gains in [0, 1.99) (every shipped scene: a few percent of drift) the product is
+/// computed as s + s·(gain − 1) in 16-bit fixed point, gain − 1 to 1/16384 and the product to
+/// 1/128 DN, which the compiler turns into vector multiplies; other gains take a scalar
+/// floating-point path with the same rounding.
+fn expose(
+    src: &[u8],
+    dst: &mut [u8],
+    row_len: usize,
+    gain: f32,
+    noise: Option<(&NoiseTable, u64)>,
+) {
+    static ZEROS: [i8; 3 * MAX_IMAGE_SIDE as usize] = [0; 3 * MAX_IMAGE_SIDE as usize];
+    let mut rng = noise.map(|(_, seed)| SplitMix64(mix(seed)));
+    let fixed = (0.0..1.99).contains(&gain);
+    // (gain − 1)·128 = hi + lo/128, hi in -128..=126, lo in 0..128.
+    let d128 = (f64::from(gain) - 1.0) * 128.0;
+    let mut hi = d128.floor();
+    let mut lo = ((d128 - hi) * 128.0).round();
+    if lo >= 128.0 {
+        hi += 1.0;
+        lo = 0.0;
+    }
+    let (hi, lo) = (hi.clamp(-128.0, 126.0) as i16, lo as i16);
+    for (s, d) in src.chunks_exact(row_len).zip(dst.chunks_exact_mut(row_len)) {
+        let n = match (&noise, &mut rng) {
+            (Some((table, _)), Some(rng)) => table.row(rng, row_len),
+            _ => ZEROS.get(..row_len).unwrap_or(&[]),
+        };
+        if fixed {
+            expose_row_fixed(s, d, n, hi, lo);
+        } else {
+            for ((d, &s), &n) in d.iter_mut().zip(s).zip(n) {
+                let v = (f32::from(s) * gain + 0.5).floor() + f32::from(n);
+                *d = v.clamp(0.0, 255.0) as u8;
             }
         }
-        Ok(())
+    }
+}
+
+/// One row of [`expose`] for gains in [0, 1.99), (gain − 1)·128 = `hi` + `lo`/128. Every
+/// product and sum fits an i16 (s·hi in ±32640, s·lo/128 under 255), so the compiler
+/// vectorises it with 16-bit multiplies.
+fn expose_row_fixed(src: &[u8], dst: &mut [u8], noise: &[i8], hi: i16, lo: i16) {
+    for ((d, &s), &n) in dst.iter_mut().zip(src).zip(noise) {
+        let s = i16::from(s);
+        // 128·s·(gain − 1), to within 1.
+        let t = s * hi + ((s * lo) >> 7);
+        let v = s + ((t + 64) >> 7) + i16::from(n);
+        *d = v.clamp(0, 255) as u8;
     }
 }
 
@@ -1447,13 +1909,14 @@ mod tests {
     #[test]
     fn noise_has_the_requested_sigma_and_no_bias() {
         let sigma = 3.0;
-        let mut img =
-            Mat::new_rows_cols_with_default(200, 300, core::CV_8UC3, Scalar::all(128.0)).unwrap();
-        NoiseTable::new(sigma).apply(&mut img, 9).unwrap();
-        let bytes = img.data_bytes().unwrap();
-        let n = bytes.len() as f64;
-        let mean = bytes.iter().map(|&b| f64::from(b)).sum::<f64>() / n;
-        let var = bytes
+        let (w, h) = (300usize, 200usize);
+        let src = vec![128u8; w * h * 3];
+        let mut dst = vec![0u8; w * h * 3];
+        let table = NoiseTable::new(sigma);
+        expose(&src, &mut dst, w * 3, 1.0, Some((&table, 9)));
+        let n = dst.len() as f64;
+        let mean = dst.iter().map(|&b| f64::from(b)).sum::<f64>() / n;
+        let var = dst
             .iter()
             .map(|&b| (f64::from(b) - mean).powi(2))
             .sum::<f64>()
@@ -1466,6 +1929,36 @@ mod tests {
             "sd {}",
             var.sqrt()
         );
+        // Neighbouring pixels, rows and frames are uncorrelated.
+        let z: Vec<f64> = dst.iter().map(|&b| f64::from(b) - mean).collect();
+        let corr = |a: &[f64], b: &[f64]| {
+            a.iter().zip(b).map(|(x, y)| x * y).sum::<f64>() / (a.len() as f64 * var)
+        };
+        let row = w * 3;
+        assert!(corr(&z[..z.len() - 3], &z[3..]).abs() < 0.01, "next pixel");
+        assert!(
+            corr(&z[..z.len() - row], &z[row..]).abs() < 0.01,
+            "next row"
+        );
+        let mut next = vec![0u8; w * h * 3];
+        expose(&src, &mut next, row, 1.0, Some((&table, 10)));
+        let z2: Vec<f64> = next.iter().map(|&b| f64::from(b) - mean).collect();
+        assert!(corr(&z, &z2).abs() < 0.01, "next frame");
+    }
+
+    #[test]
+    fn exposure_scales_rounds_and_saturates() {
+        let src = [0u8, 1, 100, 200, 255, 254];
+        let mut dst = [0u8; 6];
+        expose(&src, &mut dst, 3, 1.03, None);
+        assert_eq!(dst, [0, 1, 103, 206, 255, 255]);
+        expose(&src, &mut dst, 3, 0.5, None);
+        assert_eq!(dst, [0, 1, 50, 100, 128, 127]);
+        // The floating-point path for large gains rounds the same way.
+        expose(&src, &mut dst, 3, 2.5, None);
+        assert_eq!(dst, [0, 3, 250, 255, 255, 255]);
+        expose(&src, &mut dst, 3, 0.0, None);
+        assert_eq!(dst, [0; 6]);
     }
 
     #[test]
