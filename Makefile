@@ -7,7 +7,7 @@
 # make fuzz   run each cargo-fuzz target for FUZZ_SECONDS (needs cargo-fuzz)
 
 SHELL := /bin/bash
-DEBIAN_PACKAGES := pkg-config clang libclang-dev libopencv-dev tshark
+DEBIAN_PACKAGES := pkg-config clang libclang-dev libopencv-dev libturbojpeg0-dev tshark
 SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 CARGO ?= cargo
 FUZZ_SECONDS ?= 60

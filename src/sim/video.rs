@@ -3,10 +3,12 @@
 //! that the replay source and the tests use to get them back. Also [`save_png`] for single
 //! frames (docs, debugging).
 //!
-//! MJPG is intra-only, so every frame decodes on its own and seeking is exact. Writing uses
-//! OpenCV's built-in MJPEG/AVI encoder (no FFmpeg in the write path); reading uses FFmpeg, which
-//! also opens a truncated file and fails at the first missing frame, so a damaged session reports
-//! which frame is lost instead of refusing the whole file. All of it blocks: run it off the async
+//! MJPG is intra-only, so every frame decodes on its own and seeking is exact. Writing encodes
+//! each frame with TurboJPEG ([`super::jpeg`], a webcam's settings) and muxes it with our own
+//! AVI writer ([`super::avi`]); frames encoded elsewhere (the simulator encodes on several
+//! threads) go in with [`VideoSink::write_jpeg`]. Reading uses FFmpeg, which also opens a
+//! truncated file and fails at the first missing frame, so a damaged session reports which
+//! frame is lost instead of refusing the whole file. All of it blocks: run it off the async
 //! threads (`shared/docs/STYLE.md`).
 
 use std::fs::File;
@@ -17,10 +19,13 @@ use opencv::core::{self, Mat, Size, Vector as CvVector};
 use opencv::prelude::*;
 use opencv::{imgcodecs, videoio};
 
+use super::jpeg::{JpegEncoder, JpegError, JpegSettings};
 use crate::model::Timestamp;
 
-/// JPEG quality of the written frames (OpenCV's default is 75).
-pub const MJPG_QUALITY: i32 = 90;
+/// How the written frames are encoded: a USB webcam's MJPG (quality 85, 4:2:0, fast DCT).
+pub const MJPG_SETTINGS: JpegSettings = JpegSettings::WEBCAM;
+/// JPEG quality of the written frames (OpenCV's own default is 95, an archive's setting).
+pub const MJPG_QUALITY: i32 = MJPG_SETTINGS.quality as i32;
 /// Header line of `frames.csv`.
 pub const FRAMES_CSV_HEADER: &str = "frame_index,utc_ns";
 /// Largest frame side accepted by [`VideoSink::create`], pixels.
@@ -103,6 +108,17 @@ pub enum VideoError {
         #[source]
         source: super::avi::AviError,
     },
+    /// A frame could not be encoded.
+    #[error("{path}: frame {frame}: {source}")]
+    Encode {
+        /// The video file.
+        path: PathBuf,
+        /// Index of the frame being written.
+        frame: u64,
+        /// Why.
+        #[source]
+        source: JpegError,
+    },
     /// An OpenCV call failed.
     #[error("{path}: OpenCV {op} failed: {source}")]
     OpenCv {
@@ -153,8 +169,7 @@ pub struct FrameStamp {
 /// CSV, and reports errors that dropping the sink would lose.
 pub struct VideoSink {
     avi: super::avi::AviWriter<BufWriter<File>>,
-    jpeg_params: CvVector<i32>,
-    jpeg: CvVector<u8>,
+    encoder: JpegEncoder,
     csv: BufWriter<File>,
     video_path: PathBuf,
     csv_path: PathBuf,
@@ -201,14 +216,13 @@ impl VideoSink {
         let file = File::create(&video_path).map_err(|e| create_err(e.to_string()))?;
         let avi = super::avi::AviWriter::new(BufWriter::new(file), width, height, num, den)
             .map_err(|e| create_err(e.to_string()))?;
-        let jpeg_params =
-            CvVector::<i32>::from_slice(&[imgcodecs::IMWRITE_JPEG_QUALITY, MJPG_QUALITY]);
+        let encoder = JpegEncoder::new(width, height, MJPG_SETTINGS)
+            .map_err(|e| create_err(e.to_string()))?;
         let mut csv = BufWriter::new(File::create(&csv_path).map_err(io_err(&csv_path))?);
         writeln!(csv, "{FRAMES_CSV_HEADER}").map_err(io_err(&csv_path))?;
         Ok(Self {
             avi,
-            jpeg_params,
-            jpeg: CvVector::new(),
+            encoder,
             csv,
             video_path,
             csv_path,
@@ -241,15 +255,43 @@ impl VideoSink {
                 frame.typ()
             )));
         }
-        imgcodecs::imencode(".jpg", frame, &mut self.jpeg, &self.jpeg_params)
-            .at(&self.video_path, "imencode")?;
-        self.avi
-            .write_jpeg(self.jpeg.as_slice())
-            .map_err(|source| VideoError::Avi {
+        let bytes = frame.data_bytes().at(&self.video_path, "Mat::data_bytes")?;
+        let jpeg = self
+            .encoder
+            .encode(bytes)
+            .map_err(|source| VideoError::Encode {
                 path: self.video_path.clone(),
+                frame: self.frames,
                 source,
             })?;
-        writeln!(self.csv, "{},{utc_ns}", self.frames).map_err(io_err(&self.csv_path))?;
+        write_frame(
+            &mut self.avi,
+            &mut self.csv,
+            (&self.video_path, &self.csv_path),
+            self.frames,
+            jpeg,
+            utc_ns,
+        )?;
+        self.frames += 1;
+        Ok(())
+    }
+
+    /// Appends a frame already encoded as a JPEG (e.g. by [`JpegEncoder`] with
+    /// [`MJPG_SETTINGS`] on another thread), captured at `utc_ns`. The AVI's header names the
+    /// size given to [`VideoSink::create`]; the caller encodes frames of that size.
+    ///
+    /// # Errors
+    /// [`VideoError::Avi`] for data that is not a JPEG (no SOI marker) or if writing fails;
+    /// [`VideoError::Io`] if `frames.csv` cannot be written.
+    pub fn write_jpeg(&mut self, jpeg: &[u8], utc_ns: Timestamp) -> Result<(), VideoError> {
+        write_frame(
+            &mut self.avi,
+            &mut self.csv,
+            (&self.video_path, &self.csv_path),
+            self.frames,
+            jpeg,
+            utc_ns,
+        )?;
         self.frames += 1;
         Ok(())
     }
@@ -276,6 +318,22 @@ impl VideoSink {
             .map_err(io_err(&self.csv_path))?;
         Ok(self.frames)
     }
+}
+
+/// One frame into the AVI and its line into `frames.csv`.
+fn write_frame(
+    avi: &mut super::avi::AviWriter<BufWriter<File>>,
+    csv: &mut BufWriter<File>,
+    (video_path, csv_path): (&Path, &Path),
+    index: u64,
+    jpeg: &[u8],
+    utc_ns: Timestamp,
+) -> Result<(), VideoError> {
+    avi.write_jpeg(jpeg).map_err(|source| VideoError::Avi {
+        path: video_path.to_owned(),
+        source,
+    })?;
+    writeln!(csv, "{index},{utc_ns}").map_err(io_err(csv_path))
 }
 
 /// Reads frames back from a video written by [`VideoSink`] (or any file FFmpeg decodes).
