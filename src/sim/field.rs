@@ -117,16 +117,24 @@ impl<W: RfWorld> SimField<W> {
         }
     }
 
-    fn snapshot(world: &W, cache: &mut Option<(u64, RfSnapshot)>, rel_us: u64) -> RfSnapshot {
+    /// The world in the bucket of `rel_us`, computed once per bucket and lent out (the
+    /// scheduler asks many times per bucket).
+    fn snapshot<'c>(
+        world: &W,
+        cache: &'c mut Option<(u64, RfSnapshot)>,
+        rel_us: u64,
+    ) -> &'c RfSnapshot {
         let bucket = rel_us / SNAPSHOT_REUSE_US;
-        match cache {
-            Some((b, s)) if *b == bucket => s.clone(),
-            _ => {
-                let s = world.rf_at((bucket * SNAPSHOT_REUSE_US) as f64 / 1e6);
-                *cache = Some((bucket, s.clone()));
-                s
-            }
+        if !matches!(cache, Some((b, _)) if *b == bucket) {
+            *cache = None;
         }
+        let (_, snap) = cache.get_or_insert_with(|| {
+            (
+                bucket,
+                world.rf_at((bucket * SNAPSHOT_REUSE_US) as f64 / 1e6),
+            )
+        });
+        snap
     }
 
     fn scheduler_for(&mut self, ctx: &FieldContext<'_>) -> Option<&mut Scheduler> {
@@ -238,7 +246,7 @@ impl<W: RfWorld> TagField for SimField<W> {
                 return false;
             };
             let snap = Self::snapshot(world, cache, t_us);
-            matches!(budget(&snap, reader, tag, antenna, f64::from(*khz) * 1e3), Some(Ok(b)) if b.readable)
+            matches!(budget(snap, reader, tag, antenna, f64::from(*khz) * 1e3), Some(Ok(b)) if b.readable)
         };
         let scheduled = match scheduler.schedule(from, to, readable) {
             Ok(s) => s,
@@ -250,7 +258,7 @@ impl<W: RfWorld> TagField for SimField<W> {
         for s in scheduled {
             let snap = Self::snapshot(&self.world, &mut self.cache, s.t_us);
             let f_hz = f64::from(s.frequency_hz);
-            let Some(Ok(b)) = budget(&snap, &self.reader, s.tag, s.antenna, f_hz) else {
+            let Some(Ok(b)) = budget(snap, &self.reader, s.tag, s.antenna, f_hz) else {
                 self.model_errors += 1;
                 continue;
             };

@@ -14,6 +14,8 @@ use super::scene::{Scene, TagKind};
 pub struct SceneRf {
     scene: Scene,
     epcs: Vec<Vec<u8>>,
+    /// Each antenna's cos^q pattern for its gain (a bisection: found once, not per query).
+    patterns: Vec<Option<channel::AntennaPattern>>,
 }
 
 /// Parses an EPC written as hex (validated by the scene; a bad one becomes empty and the tag
@@ -37,7 +39,17 @@ impl SceneRf {
             .iter()
             .map(|t| epc_bytes(&t.epc))
             .collect();
-        Self { scene, epcs }
+        let patterns = scene
+            .reader
+            .antennas
+            .iter()
+            .map(|spec| channel::AntennaPattern::cos_q_for_gain(spec.gain_dbi, -20.0).ok())
+            .collect();
+        Self {
+            scene,
+            epcs,
+            patterns,
+        }
     }
 }
 
@@ -45,10 +57,15 @@ impl RfWorld for SceneRf {
     fn rf_at(&self, t_s: f64) -> RfSnapshot {
         let state = self.scene.state_at(t_s);
         let mut antennas = BTreeMap::new();
-        for (a, spec) in state.antennas.iter().zip(&self.scene.reader.antennas) {
+        for ((a, spec), pattern) in state
+            .antennas
+            .iter()
+            .zip(&self.scene.reader.antennas)
+            .zip(&self.patterns)
+        {
             let mut ant = Antenna::thesis(a.position_m, unit(a.boresight, -Vector3::z()));
-            if let Ok(p) = channel::AntennaPattern::cos_q_for_gain(spec.gain_dbi, -20.0) {
-                ant.pattern = p;
+            if let Some(p) = pattern {
+                ant.pattern = *p;
             }
             ant.gain_dbi = spec.gain_dbi;
             ant.port = AntennaPort {

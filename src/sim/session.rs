@@ -6,15 +6,21 @@
 //! `manifest.toml`.
 //!
 //! Everything runs on virtual time: the driver sets the reader clock to each frame instant,
-//! ticks the emulator, collects every read due, renders the frame, and moves on, as fast as
-//! the machine allows. Same scene and seed, same bytes (keepalives are off: they would run on
-//! real time; the capture's addresses are fixed, not the ephemeral port the OS chose).
+//! ticks the emulator, collects every read due, and moves on, as fast as the machine allows.
+//! The camera side needs nothing from the RF side (the scene's motion is a function of time),
+//! so it runs beside it on its own threads: a renderer, JPEG encoders, and a writer that puts
+//! the frames back in order. Same scene and seed, same bytes (keepalives are off: they would
+//! run on real time; the capture's addresses are fixed, not the ephemeral port the OS chose).
 
 use std::net::SocketAddrV4;
 use std::path::{Path, PathBuf};
-use std::sync::atomic::Ordering;
-use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{mpsc, Arc};
+use std::thread::JoinHandle;
 use std::time::Duration;
+
+use opencv::core::Mat;
+use opencv::prelude::*;
 
 use tokio::sync::watch;
 
@@ -23,12 +29,13 @@ use llrp::clock::VirtualClock;
 use llrp::emulator::{self, EmulatorConfig, Region, Ticks};
 
 use super::field::{SimField, SimReader};
+use super::jpeg::JpegEncoder;
 use super::render::Renderer;
 use super::rf_world::SceneRf;
 use super::scene::{self, Scene};
 use super::schedule::SearchMode;
 use super::truth::Truth;
-use super::video::VideoSink;
+use super::video::{VideoSink, MJPG_SETTINGS};
 use super::world::WorldSnapshot;
 use crate::source::replay::manifest::Manifest;
 
@@ -124,6 +131,18 @@ pub async fn simulate(scene: Scene, label: &str, out: &Path) -> Result<SimSummar
     let start_us = u64::try_from(scene.start_utc_ns / 1000)
         .map_err(|_| SimError::Scene("start_utc_ns must be after 1970".into()))?;
     let frame_times = scene.frame_times_utc_ns();
+    // The camera side needs nothing from the RF side: it starts first (its first frame builds
+    // the textures and the lens map) and runs beside the RF conversation.
+    let cam = &scene.camera;
+    let video = VideoSink::create(
+        out.join("video.avi"),
+        out.join("frames.csv"),
+        cam.fps,
+        cam.width,
+        cam.height,
+    )
+    .map_err(|e| SimError::Video(e.to_string()))?;
+    let pipeline = spawn_video_pipeline(scene.clone(), frame_times.clone(), video);
     let clock = Arc::new(VirtualClock::new(start_us));
     let (advance_tx, advance_rx) = watch::channel(start_us);
     let (done_tx, mut done_rx) = watch::channel(start_us);
@@ -174,21 +193,11 @@ pub async fn simulate(scene: Scene, label: &str, out: &Path) -> Result<SimSummar
         .await
         .map_err(|e| SimError::Llrp(e.to_string()))?;
 
-    let cam = &scene.camera;
-    let video = VideoSink::create(
-        out.join("video.avi"),
-        out.join("frames.csv"),
-        cam.fps,
-        cam.width,
-        cam.height,
-    )
-    .map_err(|e| SimError::Video(e.to_string()))?;
-    let frames_tx = spawn_video_pipeline(scene.clone(), video);
     let mut reads = Vec::new();
     let mut per_epc = std::collections::BTreeMap::new();
     let end_ns = scene.utc_ns_at(scene.duration_s);
     let ticks = frame_times.iter().copied().chain(std::iter::once(end_ns));
-    for (i, t_ns) in ticks.enumerate() {
+    for t_ns in ticks {
         let t_us = u64::try_from(t_ns / 1000).unwrap_or(start_us);
         clock.set(t_us);
         advance_tx.send_replace(t_us);
@@ -205,9 +214,6 @@ pub async fn simulate(scene: Scene, label: &str, out: &Path) -> Result<SimSummar
                 .await
                 .map_err(|e| SimError::Llrp(e.to_string()))?;
         }
-        if i < frame_times.len() && frames_tx.render.send(t_ns).is_err() {
-            break; // the pipeline failed; its error is reported when it is joined below
-        }
     }
     for r in &reads {
         *per_epc.entry(r.epc.to_hex()).or_insert(0u64) += 1;
@@ -220,7 +226,7 @@ pub async fn simulate(scene: Scene, label: &str, out: &Path) -> Result<SimSummar
     emu.shutdown().await;
     tap.finish()
         .map_err(|e| SimError::Llrp(format!("{}: {e}", pcap_path.display())))?;
-    let frames = frames_tx.finish()?;
+    let frames = pipeline.finish()?;
 
     let truth = Truth::build(&scene, &frame_times);
     truth
@@ -241,54 +247,154 @@ pub async fn simulate(scene: Scene, label: &str, out: &Path) -> Result<SimSummar
 }
 
 /// The camera side of a simulation, off the async threads (STYLE.md: OpenCV on dedicated
-/// threads): one thread renders frame instants into images, a second encodes them into the
-/// MJPG AVI, so rendering and encoding overlap. Bounded channels keep memory flat; order is
-/// kept, so the video is the same bytes whatever the timing.
+/// threads): one thread renders every frame instant of the scene, `n` threads encode the
+/// frames to JPEG (frame i on encoder i mod n), and a writer takes them back in frame order
+/// into the AVI and `frames.csv`, so the video is the same bytes whatever the timing and the
+/// number of encoders. Frame buffers circulate between the renderer and the encoders (a pool
+/// of 2n + 2), so memory stays flat and nothing is allocated per frame.
 struct VideoPipeline {
-    render: std::sync::mpsc::SyncSender<i64>,
-    renderer: std::thread::JoinHandle<Result<(), SimError>>,
-    encoder: std::thread::JoinHandle<Result<u64, SimError>>,
+    cancel: Arc<AtomicBool>,
+    renderer: Option<JoinHandle<Result<(), SimError>>>,
+    encoders: Vec<JoinHandle<Result<(), SimError>>>,
+    writer: Option<JoinHandle<Result<u64, SimError>>>,
 }
 
-fn spawn_video_pipeline(scene: Scene, mut video: VideoSink) -> VideoPipeline {
-    let (render_tx, render_rx) = std::sync::mpsc::sync_channel::<i64>(8);
-    let (encode_tx, encode_rx) = std::sync::mpsc::sync_channel::<(i64, opencv::core::Mat)>(4);
+/// Encoding threads: one per core, at most [`MAX_ENCODERS`] (on this project's 2-core machines
+/// the two encoders share the cores with the renderer and the RF side).
+fn encoder_threads() -> usize {
+    std::thread::available_parallelism().map_or(1, |n| n.get().clamp(1, MAX_ENCODERS))
+}
+
+/// Most JPEG encoding threads a simulation starts.
+const MAX_ENCODERS: usize = 4;
+
+fn video_err(e: impl std::fmt::Display) -> SimError {
+    SimError::Video(e.to_string())
+}
+
+fn spawn_video_pipeline(
+    scene: Scene,
+    frame_times: Vec<i64>,
+    mut video: VideoSink,
+) -> VideoPipeline {
+    let n = encoder_threads();
+    let pool = 2 * n + 2;
+    let (width, height) = (scene.camera.width, scene.camera.height);
+    let cancel = Arc::new(AtomicBool::new(false));
+    let (free_tx, free_rx) = mpsc::channel::<Mat>();
+    let mut to_encoders = Vec::with_capacity(n);
+    let mut from_encoders = Vec::with_capacity(n);
+    let mut encoders = Vec::with_capacity(n);
+    for _ in 0..n {
+        let (tx, rx) = mpsc::sync_channel::<(i64, Mat)>(1);
+        let (done_tx, done_rx) = mpsc::sync_channel::<(i64, Vec<u8>)>(2);
+        let free_tx = free_tx.clone();
+        to_encoders.push(tx);
+        from_encoders.push(done_rx);
+        encoders.push(std::thread::spawn(move || {
+            let mut encoder = JpegEncoder::new(width, height, MJPG_SETTINGS).map_err(video_err)?;
+            for (t_ns, frame) in rx {
+                let jpeg = encoder
+                    .encode(frame.data_bytes().map_err(video_err)?)
+                    .map_err(video_err)?
+                    .to_vec();
+                // The renderer may have stopped; then the buffer is simply dropped.
+                let _ = free_tx.send(frame);
+                if done_tx.send((t_ns, jpeg)).is_err() {
+                    break; // the writer failed; it reports why
+                }
+            }
+            Ok(())
+        }));
+    }
+    // Only the encoders return buffers: when they are gone, the renderer is not left waiting.
+    drop(free_tx);
+    let stop = cancel.clone();
     let renderer = std::thread::spawn(move || {
         let mut renderer = Renderer::new();
-        for t_ns in render_rx {
+        let mut allocated = 0;
+        for (i, &t_ns) in frame_times.iter().enumerate() {
+            if stop.load(Ordering::Relaxed) {
+                break;
+            }
+            let mut frame = match free_rx.try_recv() {
+                Ok(frame) => frame,
+                Err(_) if allocated < pool => {
+                    allocated += 1;
+                    Mat::default()
+                }
+                Err(_) => match free_rx.recv() {
+                    Ok(frame) => frame,
+                    Err(_) => break, // every encoder stopped; they report why
+                },
+            };
             let snapshot: WorldSnapshot = scene.state_at(scene.t_s_at(t_ns)).world_snapshot(&scene);
-            let frame = renderer
-                .render(&snapshot)
-                .map_err(|e| SimError::Video(e.to_string()))?;
-            if encode_tx.send((t_ns, frame)).is_err() {
-                break; // the encoder failed; it reports why
+            renderer
+                .render_into(&snapshot, &mut frame)
+                .map_err(video_err)?;
+            let Some(encoder) = to_encoders.get(i % n) else {
+                break;
+            };
+            if encoder.send((t_ns, frame)).is_err() {
+                break; // that encoder failed; it reports why
             }
         }
         Ok(())
     });
-    let encoder = std::thread::spawn(move || {
-        for (t_ns, frame) in encode_rx {
-            video
-                .write(&frame, t_ns)
-                .map_err(|e| SimError::Video(e.to_string()))?;
+    let writer = std::thread::spawn(move || {
+        // Frame i comes from encoder i mod n, each encoder's frames in order: reading the
+        // encoders in turn gives the frames in order. The first closed channel is the end.
+        'frames: for i in 0.. {
+            let Some(rx) = from_encoders.get(i % n) else {
+                break;
+            };
+            match rx.recv() {
+                Ok((t_ns, jpeg)) => video.write_jpeg(&jpeg, t_ns).map_err(video_err)?,
+                Err(_) => break 'frames,
+            }
         }
-        video.finish().map_err(|e| SimError::Video(e.to_string()))
+        video.finish().map_err(video_err)
     });
     VideoPipeline {
-        render: render_tx,
-        renderer,
-        encoder,
+        cancel,
+        renderer: Some(renderer),
+        encoders,
+        writer: Some(writer),
     }
 }
 
 impl VideoPipeline {
-    /// Closes the pipeline and waits for both threads; returns the frames written.
-    fn finish(self) -> Result<u64, SimError> {
-        drop(self.render);
+    /// Waits for every thread; returns the frames written, or the first error (the renderer's,
+    /// then the encoders', then the writer's).
+    fn finish(mut self) -> Result<u64, SimError> {
         let panicked = |what: &str| SimError::Video(format!("the {what} thread panicked"));
-        let rendered = self.renderer.join().map_err(|_| panicked("renderer"))?;
-        let encoded = self.encoder.join().map_err(|_| panicked("encoder"))?;
+        let rendered = self
+            .renderer
+            .take()
+            .map_or(Ok(Ok(())), JoinHandle::join)
+            .map_err(|_| panicked("renderer"))?;
+        let mut encoded = Ok(());
+        for e in self.encoders.drain(..) {
+            let r = e.join().map_err(|_| panicked("encoder"))?;
+            if encoded.is_ok() {
+                encoded = r;
+            }
+        }
+        let written = self
+            .writer
+            .take()
+            .map_or(Ok(Ok(0)), JoinHandle::join)
+            .map_err(|_| panicked("writer"))?;
         rendered?;
-        encoded
+        encoded?;
+        written
+    }
+}
+
+impl Drop for VideoPipeline {
+    /// A simulation that fails on the RF side stops the renderer; its threads then wind down
+    /// on their own.
+    fn drop(&mut self) {
+        self.cancel.store(true, Ordering::Relaxed);
     }
 }
