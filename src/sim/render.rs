@@ -869,30 +869,33 @@ impl Lens {
                 Scalar::all(0.0),
             )
             .op("Mat::new")?;
-            let mut guess = (0.0, 0.0);
-            for v in 0..h {
-                let row = map.at_row_mut::<Vec2f>(v as i32).op("Mat::at_row_mut")?;
-                for (u, cell) in row.iter_mut().enumerate() {
-                    let u = u as u32;
-                    // Start from the neighbour's solution: Newton then converges in 2–3 steps.
-                    let start = if u == 0 {
-                        ((f64::from(u) - k.cx) / k.fx, (f64::from(v) - k.cy) / k.fy)
-                    } else {
-                        guess
-                    };
-                    let (x, y) =
-                        undistort(&k, f64::from(u), f64::from(v), start).ok_or_else(|| {
-                            RenderError::Distortion {
-                                distortion: k.distortion,
-                                reason: format!("not invertible at pixel ({u}, {v})"),
-                            }
-                        })?;
-                    guess = (x, y);
-                    *cell = Vec2f::from([x as f32, y as f32]);
-                    if u == 0 || v == 0 || u == w - 1 || v == h - 1 {
-                        grow(x, y);
-                    }
-                }
+            // Rows are independent (each starts from the linear guess): split over threads.
+            let cells = map.data_typed_mut::<Vec2f>().op("Mat::data_typed_mut")?;
+            let threads = worker_threads();
+            let rows_per = (h as usize).div_ceil(threads).max(1);
+            let parts: Vec<Result<[f64; 4], RenderError>> = std::thread::scope(|scope| {
+                let workers: Vec<_> = cells
+                    .chunks_mut(rows_per * w as usize)
+                    .enumerate()
+                    .map(|(i, chunk)| {
+                        let k = &k;
+                        scope.spawn(move || undistort_rows(k, w, h, (i * rows_per) as u32, chunk))
+                    })
+                    .collect();
+                workers
+                    .into_iter()
+                    .map(|t| {
+                        t.join().unwrap_or_else(|_| {
+                            Err(invalid("lens map".into(), "a worker thread panicked"))
+                        })
+                    })
+                    .collect()
+            });
+            // The first failing pixel in row order is the one reported.
+            for part in parts {
+                let b = part?;
+                grow(b[0], b[2]);
+                grow(b[1], b[3]);
             }
             Some(map)
         } else {
@@ -940,6 +943,49 @@ impl Lens {
     }
 }
 
+/// Threads for the one-off parallel work of the renderer (the lens map, texture tiles): one per
+/// core, at most 4.
+fn worker_threads() -> usize {
+    std::thread::available_parallelism().map_or(1, |n| n.get().clamp(1, 4))
+}
+
+/// Fills `cells` (whole rows of a `w` × `h` map from row `v0` on) with the undistorted ray of
+/// each pixel; returns the bounds [xmin, xmax, ymin, ymax] of the rays on the image's border.
+fn undistort_rows(
+    k: &Intrinsics,
+    w: u32,
+    h: u32,
+    v0: u32,
+    cells: &mut [Vec2f],
+) -> Result<[f64; 4], RenderError> {
+    let mut bounds = [f64::MAX, f64::MIN, f64::MAX, f64::MIN];
+    for (dv, row) in cells.chunks_mut(w as usize).enumerate() {
+        let v = v0 + dv as u32;
+        let mut guess = ((-k.cx) / k.fx, (f64::from(v) - k.cy) / k.fy);
+        for (u, cell) in row.iter_mut().enumerate() {
+            let u = u as u32;
+            // Start from the neighbour's solution: Newton then converges in 2–3 steps.
+            let (x, y) = undistort(k, f64::from(u), f64::from(v), guess).ok_or_else(|| {
+                RenderError::Distortion {
+                    distortion: k.distortion,
+                    reason: format!("not invertible at pixel ({u}, {v})"),
+                }
+            })?;
+            guess = (x, y);
+            *cell = Vec2f::from([x as f32, y as f32]);
+            if u == 0 || v == 0 || u == w - 1 || v == h - 1 {
+                bounds = [
+                    bounds[0].min(x),
+                    bounds[1].max(x),
+                    bounds[2].min(y),
+                    bounds[3].max(y),
+                ];
+            }
+        }
+    }
+    Ok(bounds)
+}
+
 /// The normalised ray (x/z, y/z) that `k.project` sends to pixel (u, v): Newton's method on the
 /// Brown–Conrady model, checked against `k.project` itself to 1e-3 px. `None` if it does not
 /// converge there.
@@ -963,7 +1009,9 @@ fn undistort(k: &Intrinsics, u: f64, v: f64, start: (f64, f64)) -> Option<(f64, 
         let (dx, dy) = ((j22 * fx - j12 * fy) / det, (j11 * fy - j12 * fx) / det);
         x -= dx;
         y -= dy;
-        if dx.abs() < 1e-12 && dy.abs() < 1e-12 {
+        // Quadratic convergence: after a step this small the error is ~1e-10 (1e-7 px), far
+        // inside the check below.
+        if dx.abs() < 1e-5 && dy.abs() < 1e-5 {
             break;
         }
     }
@@ -1083,36 +1131,70 @@ impl TextureImage {
         };
         let (tx0, tx1) = span(need.x, need.width, self.width, lazy.cols);
         let (ty0, ty1) = span(need.y, need.height, self.height, lazy.rows);
+        let mut missing = Vec::new();
         for ty in ty0..=ty1 {
             for tx in tx0..=tx1 {
-                let Some(done) = ready.get_mut((ty * lazy.cols + tx) as usize) else {
-                    continue;
-                };
-                if !*done {
-                    draw_tile(&lazy.pattern, self.width, self.height, level, tx, ty, image)?;
-                    *done = true;
+                if let Some(done) = ready.get_mut((ty * lazy.cols + tx) as usize) {
+                    if !*done {
+                        missing.push((tx, ty));
+                        *done = true;
+                    }
                 }
+            }
+        }
+        if missing.is_empty() {
+            return Ok(());
+        }
+        // Tiles are independent: drawn on every core (the first frame of a session waits for
+        // them), then copied in.
+        let (pattern, width, height) = (&lazy.pattern, self.width, self.height);
+        let threads = worker_threads().min(missing.len());
+        let per = missing.len().div_ceil(threads);
+        let drawn: Vec<Result<Vec<(Rect, Mat)>, RenderError>> = std::thread::scope(|scope| {
+            let workers: Vec<_> = missing
+                .chunks(per)
+                .map(|tiles| {
+                    scope.spawn(move || {
+                        tiles
+                            .iter()
+                            .map(|&(tx, ty)| tile_patch(pattern, width, height, level, tx, ty))
+                            .collect::<Result<Vec<_>, _>>()
+                    })
+                })
+                .collect();
+            workers
+                .into_iter()
+                .map(|t| {
+                    t.join().unwrap_or_else(|_| {
+                        Err(invalid("texture".into(), "a tile thread panicked"))
+                    })
+                })
+                .collect()
+        });
+        for part in drawn {
+            for (dst, patch) in part? {
+                let mut to = image.roi_mut(dst).op("roi")?;
+                patch.copy_to(&mut to).op("copyTo")?;
             }
         }
         Ok(())
     }
 }
 
-/// Draws tile (`tx`, `ty`) of mip `level` of a `width` × `height` pattern into `image` (that
-/// level, full size): the tile plus a margin is drawn at level 0 from the pattern's marks and
+/// Tile (`tx`, `ty`) of mip `level` of a `width` × `height` pattern: where it goes in that
+/// level and its texels. The tile plus a margin is drawn at level 0 from the pattern's marks and
 /// reduced with the same `pyrDown` steps as the whole pyramid. The margin is a multiple of
 /// 2^level (so the reduced texels line up with the whole pyramid's) and wider than what the
 /// edge of the drawn patch disturbs (drawing clipped there, then the reflected border of each
 /// reduction: under 3 texels of each level).
-fn draw_tile(
+fn tile_patch(
     pattern: &PatternMarks,
     width: i32,
     height: i32,
     level: usize,
     tx: i32,
     ty: i32,
-    image: &mut Mat,
-) -> Result<(), RenderError> {
+) -> Result<(Rect, Mat), RenderError> {
     let scale = 1i32 << level;
     let margin = 16 + 4 * scale;
     let tile =
@@ -1131,17 +1213,15 @@ fn draw_tile(
         patch = next;
     }
     // The tile at `level`, in that level's texels and in the reduced patch's.
+    let level_w = (width + scale - 1) / scale;
+    let level_h = (height + scale - 1) / scale;
     let (lx0, ly0) = (tile.x / scale, tile.y / scale);
-    let lx1 = ((tile.x + tile.width + scale - 1) / scale).min(image.cols());
-    let ly1 = ((tile.y + tile.height + scale - 1) / scale).min(image.rows());
+    let lx1 = ((tile.x + tile.width + scale - 1) / scale).min(level_w);
+    let ly1 = ((tile.y + tile.height + scale - 1) / scale).min(level_h);
     let dst = Rect::new(lx0, ly0, lx1 - lx0, ly1 - ly0);
     let src = Rect::new(lx0 - x0 / scale, ly0 - y0 / scale, dst.width, dst.height);
-    if dst.width <= 0 || dst.height <= 0 {
-        return Ok(());
-    }
-    let from = patch.roi(src).op("roi")?;
-    let mut to = image.roi_mut(dst).op("roi")?;
-    from.copy_to(&mut to).op("copyTo")
+    let texels = patch.roi(src).op("roi")?.try_clone().op("Mat::clone")?;
+    Ok((dst, texels))
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
