@@ -13,7 +13,8 @@
 
 SHELL := /bin/bash
 # linux-libc-dev: <linux/videodev2.h>, which the v4l crate binds at build time (bindgen).
-DEBIAN_PACKAGES := pkg-config clang libclang-dev libopencv-dev tshark linux-libc-dev
+# libturbojpeg0-dev: the simulator's MJPG encoder (src/sim/jpeg.rs).
+DEBIAN_PACKAGES := pkg-config clang libclang-dev libopencv-dev libturbojpeg0-dev tshark linux-libc-dev
 SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 CARGO ?= cargo
 FUZZ_SECONDS ?= 60
