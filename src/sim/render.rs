@@ -21,13 +21,16 @@
 //! surfaces, as [`WorldSnapshot::quads`] specifies), then cuboids farthest first by the distance
 //! of their centre to the camera, each with only the faces that face the camera. Lighting is a
 //! global gain times a mild per-face shade (angle to the camera plus a fixed light from the upper
-//! left, so the edges between a box's faces stay visible), then Gaussian sensor noise from a
-//! seeded SplitMix64, so that the same snapshot always gives the same bytes.
+//! left, so the edges between a box's faces stay visible), then Gaussian sensor noise (a table
+//! of independent samples drawn with a seeded SplitMix64, read per row from offsets drawn from
+//! the frame's seed), so that the same snapshot always gives the same bytes. Faces are drawn at
+//! unit illumination; the gain and the noise are applied together in one pass (`expose`).
 //!
 //! Textures are generated once per look and face size and cached, with a mip pyramid so that
-//! distant surfaces do not alias. When the camera, the quads and the illumination are those of
-//! the previous frame (a fixed camera over a belt), the quads' layer is reused and only the
-//! boxes are redrawn. OpenCV calls block: call this off the async threads
+//! distant surfaces do not alias; large ones tile by tile as the camera first sees each part.
+//! When the camera and the quads are those of the previous frame (a fixed camera over a belt),
+//! the quads' layer is reused and only the boxes are redrawn (the previous boxes' rectangles
+//! restored from it). OpenCV calls block: call this off the async threads
 //! (`shared/docs/STYLE.md`).
 
 use std::cell::RefCell;
