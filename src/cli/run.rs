@@ -40,9 +40,9 @@ pub struct RunArgs {
 pub const STATUS_INTERVAL: Duration = Duration::from_secs(1);
 
 /// Capacity of the sync actor's inbox: about a second of a busy reader plus frames.
-const SOURCE_INBOX: usize = 4096;
+pub const SOURCE_INBOX: usize = 4096;
 /// Capacity of each task's inbox, samples.
-const TASK_INBOX: usize = 256;
+pub const TASK_INBOX: usize = 256;
 
 /// Where the graph's input comes from.
 pub enum Input {
