@@ -6,28 +6,36 @@
 //!   --loopback TCP, one RO_ACCESS_REPORT per read-->
 //! llrp::client::run via daemon::source::run_reader (multi-thread runtime, as `tagsight run`)
 //!   --> Graph (Delivery::Live): sync thread --> `reads` task thread --> PublishSink
-//!   --> PublisherThread --> iceoryx2 `reads` --> AnySubscriber on its own thread (polling)
+//!   --> PublisherThread --> iceoryx2 `reads` --> AnySubscriber on its own thread
 //! ```
 //!
 //! The one hook is the emulator's tag field ([`PacedField`]): it stamps each read's
-//! FirstSeenTimestampUTC with the host's realtime clock at the moment the emulator builds the
-//! report, microseconds before it writes the frame to the socket. The subscriber stamps the
-//! same clock when `AnySubscriber::receive` returns the decoded sample, so a read's latency is
-//! `received − first_seen`: the daemon's whole path plus the emulator's encode and write
-//! (measured separately and printed: the loopback write) and the subscriber's JSON decode.
-//! The published `utc_ns` is not used: it is `first_seen` minus the estimated reader offset.
+//! FirstSeenTimestampUTC with the host's realtime clock when the emulator builds the report,
+//! just before it encodes and writes the frame. The subscriber reads the same clock when
+//! `AnySubscriber::receive` returns the decoded sample, so a read's latency is
+//! `received − first_seen`: the daemon's whole path, plus the emulator's encode and loopback
+//! write (the write alone is measured and printed first), the subscriber's poll interval and
+//! its JSON decode. The published `utc_ns` is not used (it is `first_seen` minus the estimated
+//! reader offset). A second stamp is taken where the `reads` task hands each read to the
+//! publisher thread's queue (a wrapper around the daemon's own `PublishSink`): the path up to
+//! the task's output.
 //!
-//! Per rate (500, 2000, 5000 reads/s): 2 s of warm-up after the first read arrives, then a
-//! window of `PIPELINE_SECS` (default 20) seconds; printed: p50, p90, p99, p99.9, max of the
-//! reads first seen in the window, samples missed (sequence gaps) and dropped (inboxes,
-//! publisher queue), and CPU over the window: the whole process (`CLOCK_PROCESS_CPUTIME_ID`,
-//! the utime + stime that `getrusage(RUSAGE_SELF)` reports, at ns resolution) and per thread
-//! (`/proc/self/task/*/schedstat`), split into the daemon's threads and the bench's own
-//! (emulator, pacer, subscriber: the subscriber spins, so it alone is about one core).
+//! The subscriber sleeps `PIPELINE_POLL_US` (default 20; 0 = spin) when nothing is waiting and
+//! runs SCHED_FIFO (`chrt`, when allowed; `PIPELINE_SUB_FIFO=0` keeps it normal), so that its
+//! own scheduling on a busy machine is not counted against the daemon, whose threads keep
+//! normal priority (`PIPELINE_NICE=N` renices them, for experiments).
 //!
-//! `cargo bench --bench pipeline_latency`; `PIPELINE_RATES=2000` for one rate,
-//! `PIPELINE_SECS=60` for a longer window, `PIPELINE_POLL_US=N` for a subscriber that sleeps
-//! N µs when nothing is waiting instead of spinning. Numbers go to `docs/BENCHMARKS.md`.
+//! First the bare last hop with the same subscriber ([`bare_hop`]), then per rate (default
+//! 500, 2000, 5000 reads/s; `PIPELINE_RATES=2000` for one) 2 s of warm-up after the first read
+//! arrives and a window of `PIPELINE_SECS` (default 20) seconds. Printed per rate: p50, p90,
+//! p99, p99.9, max of the reads first seen in the window, samples missed (sequence gaps) and
+//! dropped (inboxes, publisher queue), and CPU over the window: the whole process
+//! (`CLOCK_PROCESS_CPUTIME_ID`, the utime + stime that `getrusage(RUSAGE_SELF)` reports, at ns
+//! resolution) and per thread (`/proc/self/task/*/schedstat`: CPU, and the mean time a slice
+//! waited on a run queue), the daemon's threads apart from the bench's own (emulator, pacer,
+//! subscriber).
+//!
+//! `cargo bench --bench pipeline_latency`. Numbers go to `docs/BENCHMARKS.md`.
 
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -300,7 +308,10 @@ fn set_scheduling(tid: &str, command: &[&str]) {
         .status()
         .is_ok_and(|s| s.success());
     if !ok {
-        eprintln!("{} {tid} failed: that thread keeps its priority", command.join(" "));
+        eprintln!(
+            "{} {tid} failed: that thread keeps its priority",
+            command.join(" ")
+        );
     }
 }
 
@@ -360,7 +371,9 @@ fn thread_sched() -> BTreeMap<u32, (String, Sched)> {
         };
         let comm = std::fs::read_to_string(e.path().join("comm")).unwrap_or_default();
         let text = std::fs::read_to_string(e.path().join("schedstat")).unwrap_or_default();
-        let mut f = text.split_whitespace().map(|v| v.parse::<u64>().unwrap_or(0));
+        let mut f = text
+            .split_whitespace()
+            .map(|v| v.parse::<u64>().unwrap_or(0));
         let sched = Sched {
             cpu_ns: f.next().unwrap_or(0),
             wait_ns: f.next().unwrap_or(0),
@@ -393,7 +406,10 @@ fn is_daemon_thread(comm: &str) -> bool {
 
 fn percentile(sorted: &[u64], p: f64) -> u64 {
     let i = ((sorted.len() as f64 - 1.0) * p).round() as usize;
-    sorted.get(i.min(sorted.len().saturating_sub(1))).copied().unwrap_or(0)
+    sorted
+        .get(i.min(sorted.len().saturating_sub(1)))
+        .copied()
+        .unwrap_or(0)
 }
 
 fn config(addr: &str, prefix: &str) -> Config {
@@ -598,6 +614,82 @@ fn run_rate(rate: f64, window: Duration, sched: Scheduling) {
     );
 }
 
+/// The bare last hop with the same subscriber: a thread stamps a read's first-seen time and
+/// hands it to a [`PublisherThread`] (`PublishHandle::try_send`, what the `reads` task's sink
+/// does) at `rate` reads/s; the subscriber measures as in [`run_rate`]. This is
+/// `benches/ipc_latency.rs`'s `thread` path, paced like the pipeline and read by the
+/// pipeline's subscriber, so the two compare directly.
+fn bare_hop(rate: f64, window: Duration, sched: Scheduling) {
+    let prefix = format!("tagsight-bench-{}-hop-{rate}/", std::process::id());
+    let settings = PublishSettings {
+        prefix,
+        ..PublishSettings::default()
+    };
+    let (publish, publisher) = PublisherThread::spawn(settings.clone()).expect("publisher");
+    let received = Arc::new(AtomicU64::new(0));
+    let done = Arc::new(AtomicBool::new(false));
+    let subscriber = start_subscriber(
+        settings,
+        sched.poll,
+        sched.subscriber_fifo,
+        received,
+        Arc::clone(&done),
+    );
+    let t0_us = SystemClock.now_utc_us() + WARMUP.as_micros() as u64;
+    let t1_us = t0_us + window.as_micros() as u64;
+    let clock = MonotonicClock::new();
+    let period_ns = 1e9 / rate;
+    let mut k = 0u64;
+    while SystemClock.now_utc_us() < t1_us {
+        k += 1;
+        let deadline = (k as f64 * period_ns) as u64;
+        let now = clock.now_ns();
+        if deadline > now {
+            std::thread::sleep(Duration::from_nanos(deadline - now));
+        }
+        let stamp = SystemClock.now_utc_us();
+        publish.try_send(TaskResult::Read(tagsight::results::SyncedRead {
+            task: 0,
+            utc_ns: i64::try_from(stamp).unwrap_or(0) * 1000,
+            read: tagsight::model::TagRead {
+                epc: tagsight::model::Epc::from_hex("300833b2ddd9014000000001").expect("EPC"),
+                antenna: Some(1),
+                channel_index: Some(3),
+                frequency_hz: Some(921_125_000),
+                phase_rad: Some(1.5),
+                rssi_dbm: Some(-52.25),
+                doppler_hz: Some(0.5),
+                first_seen_utc_us: Some(stamp),
+                rospec_id: Some(1),
+                tag_seen_count: Some(1),
+            },
+        }));
+    }
+    let dropped = publish.dropped();
+    drop(publish);
+    let _ = publisher.join();
+    done.store(true, Ordering::Relaxed);
+    let seen = subscriber.join().expect("subscriber");
+    let mut l: Vec<u64> = seen
+        .iter()
+        .filter_map(|s| {
+            let f = s.first_seen_us.filter(|f| *f >= t0_us && *f < t1_us)?;
+            Some(s.received_us.saturating_sub(f))
+        })
+        .collect();
+    l.sort_unstable();
+    println!(
+        "bare hop {rate:.0}/s (try_send -> publisher thread -> iceoryx2 -> this subscriber): n={} \
+         p50={}us p90={}us p99={}us p99.9={}us max={}us dropped={dropped}",
+        l.len(),
+        percentile(&l, 0.50),
+        percentile(&l, 0.90),
+        percentile(&l, 0.99),
+        percentile(&l, 0.999),
+        percentile(&l, 1.0),
+    );
+}
+
 /// The cost of one 86-byte write on a loopback TCP connection (the stamp-to-arrival part the
 /// latency includes besides encoding): median and p99 of 20,000 writes, µs.
 fn loopback_write_cost() -> (f64, f64) {
@@ -655,9 +747,9 @@ fn main() {
     );
     println!(
         "subscriber: {}, {}; daemon threads: {}",
-        sched
-            .poll
-            .map_or("spinning".to_owned(), |d| format!("sleeping {d:?} when idle")),
+        sched.poll.map_or("spinning".to_owned(), |d| format!(
+            "sleeping {d:?} when idle"
+        )),
         if sched.subscriber_fifo {
             "SCHED_FIFO 10 (chrt)"
         } else {
@@ -669,6 +761,9 @@ fn main() {
     );
     let (w50, w99) = loopback_write_cost();
     println!("loopback write of 86 bytes: p50 {w50:.1}us p99 {w99:.1}us (inside every latency)");
+    if env::<u8>("PIPELINE_BARE_HOP").unwrap_or(1) != 0 {
+        bare_hop(2000.0, window, sched);
+    }
     for rate in rates {
         run_rate(rate, window, sched);
     }
