@@ -20,10 +20,11 @@
 //! publisher thread's queue (a wrapper around the daemon's own `PublishSink`): the path up to
 //! the task's output.
 //!
-//! The subscriber sleeps `PIPELINE_POLL_US` (default 20; 0 = spin) when nothing is waiting and
-//! runs SCHED_FIFO (`chrt`, when allowed; `PIPELINE_SUB_FIFO=0` keeps it normal), so that its
-//! own scheduling on a busy machine is not counted against the daemon, whose threads keep
-//! normal priority (`PIPELINE_NICE=N` renices them, for experiments).
+//! The subscriber sleeps `PIPELINE_POLL_US` (default 20; 0 = spin) when nothing is waiting, at
+//! normal priority like every thread here. Experiments: `PIPELINE_SUB_FIFO=1` runs it
+//! SCHED_FIFO (`chrt`), so that its own wake-ups on a busy machine do not count, at the price
+//! of preempting the daemon's threads 50,000 times a second (at 5,000 reads/s that costs the
+//! daemon more than it saves); `PIPELINE_NICE=N` renices the daemon's threads.
 //!
 //! First the bare last hop with the same subscriber ([`bare_hop`]), then per rate (default
 //! 500, 2000, 5000 reads/s; `PIPELINE_RATES=2000` for one) 2 s of warm-up after the first read
@@ -736,7 +737,7 @@ fn main() {
     let poll_us: u64 = env("PIPELINE_POLL_US").unwrap_or(20);
     let sched = Scheduling {
         poll: (poll_us > 0).then(|| Duration::from_micros(poll_us)),
-        subscriber_fifo: env::<u8>("PIPELINE_SUB_FIFO").unwrap_or(1) != 0,
+        subscriber_fifo: env::<u8>("PIPELINE_SUB_FIFO").unwrap_or(0) != 0,
         daemon_nice: env("PIPELINE_NICE"),
     };
     println!(
