@@ -20,7 +20,7 @@ use std::process::{Child, Command, Stdio};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-use common::{send_signal, Emulator, BIN};
+use common::{send_signal, services_named, Emulator, BIN};
 use iceoryx2::prelude::*;
 use serde_json::Value;
 use tagsight::publish::payload::PayloadKind;
@@ -461,19 +461,6 @@ fn systemd_gets_ready_watchdog_and_stopping() {
     assert!(seen.contains("STOPPING=1"), "{seen}");
     // A clean stop leaves no iceoryx2 service of its prefix behind.
     assert_eq!(services_named(&p), Vec::<String>::new());
-}
-
-fn services_named(prefix: &str) -> Vec<String> {
-    let mut names = Vec::new();
-    ipc::Service::list(Config::global_config(), |s| {
-        let n = s.static_details.name().as_str().to_owned();
-        if n.starts_with(prefix) {
-            names.push(n);
-        }
-        CallbackProgression::Continue
-    })
-    .expect("list services");
-    names
 }
 
 #[test]

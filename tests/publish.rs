@@ -9,6 +9,8 @@
 
 mod common;
 
+use common::services_named;
+
 use std::collections::HashSet;
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
@@ -641,19 +643,6 @@ fn files_naming(ids: &HashSet<String>) -> Vec<PathBuf> {
         walk(Path::new(root), ids, &mut out);
     }
     out
-}
-
-fn services_named(prefix: &str) -> Vec<String> {
-    let mut names = Vec::new();
-    ipc::Service::list(Config::global_config(), |s| {
-        let n = s.static_details.name().as_str().to_owned();
-        if n.starts_with(prefix) {
-            names.push(n);
-        }
-        CallbackProgression::Continue
-    })
-    .expect("list services");
-    names
 }
 
 /// The names iceoryx2 gives the files of one service and its publisher (`naming_scheme.rs`

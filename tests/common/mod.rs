@@ -225,3 +225,19 @@ pub fn tshark_available() -> bool {
     }
     found
 }
+
+/// The iceoryx2 services whose names start with `prefix` (the resources a daemon or publisher
+/// left behind, or still holds).
+pub fn services_named(prefix: &str) -> Vec<String> {
+    use iceoryx2::prelude::*;
+    let mut names = Vec::new();
+    ipc::Service::list(Config::global_config(), |s| {
+        let n = s.static_details.name().as_str().to_owned();
+        if n.starts_with(prefix) {
+            names.push(n);
+        }
+        CallbackProgression::Continue
+    })
+    .expect("list services");
+    names
+}
