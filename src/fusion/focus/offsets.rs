@@ -27,6 +27,8 @@ use super::phase::{is_valid_frequency, wrap_pi};
 /// The file format this code writes and reads.
 pub const OFFSET_TABLE_FORMAT: u32 = 1;
 
+/// Largest table file read, bytes.
+pub const MAX_OFFSET_FILE_BYTES: u64 = 4 << 20;
 /// How far a read's carrier may be from the frequency an entry was measured at, Hz, and
 /// still use it (hop-table channels are ≥ 250 kHz apart).
 pub const FREQUENCY_MATCH_TOLERANCE_HZ: f64 = 1_000.0;
@@ -76,6 +78,14 @@ pub enum OffsetTableError {
     /// A value is out of its domain.
     #[error("phase offset table: {0}")]
     Invalid(String),
+    /// The file could not be read or written.
+    #[error("phase offset table {}: {source}", path.display())]
+    Io {
+        /// The file.
+        path: std::path::PathBuf,
+        /// Why.
+        source: std::io::Error,
+    },
 }
 
 impl PhaseOffsetTable {
@@ -142,6 +152,47 @@ impl PhaseOffsetTable {
     /// [`OffsetTableError::WriteToml`] (not expected).
     pub fn to_toml_string(&self) -> Result<String, OffsetTableError> {
         Ok(toml::to_string(self)?)
+    }
+
+    /// Reads a TOML table from `path` (at most [`MAX_OFFSET_FILE_BYTES`]).
+    ///
+    /// # Errors
+    /// [`OffsetTableError::Io`], or [`OffsetTableError::Toml`] / [`OffsetTableError::Invalid`]
+    /// with the file named.
+    pub fn load(path: &std::path::Path) -> Result<Self, OffsetTableError> {
+        let io = |source| OffsetTableError::Io {
+            path: path.to_path_buf(),
+            source,
+        };
+        let len = std::fs::metadata(path).map_err(io)?.len();
+        if len > MAX_OFFSET_FILE_BYTES {
+            return Err(OffsetTableError::Invalid(format!(
+                "{}: {len} bytes, larger than the {MAX_OFFSET_FILE_BYTES} a table may be",
+                path.display()
+            )));
+        }
+        let bytes = std::fs::read(path).map_err(io)?;
+        let text = String::from_utf8(bytes).map_err(|_| {
+            OffsetTableError::Invalid(format!("{}: not UTF-8 text", path.display()))
+        })?;
+        Self::from_toml_str(&text).map_err(|e| match e {
+            OffsetTableError::Toml(t) => {
+                OffsetTableError::Invalid(format!("{}: {t}", path.display()))
+            }
+            other => other,
+        })
+    }
+
+    /// Writes the table as TOML to `path`.
+    ///
+    /// # Errors
+    /// [`OffsetTableError::Io`].
+    pub fn save(&self, path: &std::path::Path) -> Result<(), OffsetTableError> {
+        let text = self.to_toml_string()?;
+        std::fs::write(path, text).map_err(|source| OffsetTableError::Io {
+            path: path.to_path_buf(),
+            source,
+        })
     }
 
     /// Parses the JSON form (`{"format":1,"offset":[{...}]}`).

@@ -5,10 +5,12 @@
 //! ([`reflector`], Eq. 3.16–3.33, then Eq. 3.34); and the antenna positions in the camera frame
 //! from tape-measured distances ([`antenna_position`], Eq. 3.36).
 
+pub mod antenna_file;
 pub mod antenna_position;
 pub mod known_distance;
 pub mod reflector;
 
+pub use antenna_file::{AntennaEntry, AntennaFile, AntennaFileError};
 pub use antenna_position::{locate_antenna, AntennaFit, LocateError};
 pub use known_distance::{
     hardware_offsets_from_known_distances, KnownDistanceSample, OffsetCalibration, OffsetFit,
