@@ -31,7 +31,7 @@ fn text(b: &[u8]) -> String {
 fn the_shipped_files_pass_with_a_summary() {
     for (name, task) in [
         ("tagsight.toml", "gantry-focus (focus)"),
-        ("demo.toml", "reads (reads)"),
+        ("demo.toml", "conveyor-focus (focus)"),
     ] {
         let out = check(&[shipped(name).as_os_str()]);
         let stdout = text(&out.stdout);
@@ -107,7 +107,7 @@ fn an_unknown_key_exits_78_naming_it() {
 #[test]
 fn a_missing_calibration_file_exits_78_naming_the_key() {
     let (dir, path) = broken("x", "x");
-    std::fs::remove_file(dir.path().join("calibration/belt_plane.yaml")).unwrap();
+    std::fs::remove_file(dir.path().join("calibration/belt_plane.toml")).unwrap();
     let out = check(&[path.as_os_str()]);
     let stderr = text(&out.stderr);
     assert_eq!(out.status.code(), Some(78), "{stderr}");
@@ -115,7 +115,7 @@ fn a_missing_calibration_file_exits_78_naming_the_key() {
         stderr.contains("tasks[1].calibration.belt_plane: "),
         "{stderr}"
     );
-    assert!(stderr.contains("belt_plane.yaml"), "{stderr}");
+    assert!(stderr.contains("belt_plane.toml"), "{stderr}");
 }
 
 #[test]

@@ -233,8 +233,8 @@ fn make_install_stages_every_file_and_keeps_an_existing_config() {
         "/usr/local/lib/tmpfiles.d/tagsight.conf",
         "/etc/tagsight/tagsight.toml",
         "/etc/tagsight/tagsight.toml.example",
-        "/etc/tagsight/calibration/camera.yaml",
-        "/etc/tagsight/calibration/belt_plane.yaml",
+        "/etc/tagsight/calibration/camera.toml",
+        "/etc/tagsight/calibration/belt_plane.toml",
         "/etc/tagsight/calibration/antennas.toml",
         "/etc/tagsight/calibration/phase_offsets.toml",
     ] {

@@ -174,14 +174,20 @@ impl CalibrationFile {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct FocusParams {
+    /// `method`: the matching score: `rf-focus` (Eq. 3.38), or one of the thesis' baselines
+    /// (Sec. 3.5.4) `tagvision`, `tellme`, `rssi-diff` (Eq. 3.42) (default `rf-focus`).
+    pub method: crate::fusion::focus::Method,
     /// `delta_roi`: δ_ROI of Eq. 3.41, the average matching score above which a tag is inside
-    /// the ROI, 0..=1 (default 0.8: assumed; the thesis picks it from its ROC curves, Fig. 3.18).
+    /// the ROI, 0..=1 (default 0.95: assumed; RF-Focus' Γ spans 0.707-1, see
+    /// docs/ARCHITECTURE.md; set it from the ROC of `tagsight eval`, as the thesis does from
+    /// Fig. 3.18).
     pub delta_roi: f64,
     /// `samples_n`: N of Eq. 3.40-3.41, fusion samples per decision, 3..=10000 (default 30;
     /// Sec. 3.5.4 compares 10, 30 and 50).
     pub samples_n: u32,
     /// `top_k`: object proposals kept per frame, highest objectness first (Sec. 3.4.1),
-    /// 1..=1000 (default 50: Sec. 3.5.4 worked with 50 proposals for 5 tags).
+    /// 1..=1000 (default 10: recall@10 of the foreground route is 0.99 on the simulated
+    /// conveyor, docs/BENCHMARKS.md; the thesis worked with 50 for 5 tags).
     pub top_k: u32,
     /// `object_height_m`: height of the tag plane above the belt plane, metres: proposal
     /// centroids are back-projected onto it (Sec. 3.4.2), 0..=5 (default 0).
@@ -189,24 +195,41 @@ pub struct FocusParams {
     /// `reach_bound_m`: δ_P of Eq. 3.39, the largest centroid move between successive fusion
     /// samples, metres, > 0 and <= 10 (default 0.08: λ/4, the thesis' value).
     pub reach_bound_m: f64,
+    /// `roi_m`: the region of interest on the belt plane, `[x_min, y_min, x_max, y_max]` in
+    /// the belt frame of the belt-plane calibration, metres: proposals whose centroid maps
+    /// outside it are dropped, so a tag matches only an object inside it (Sec. 3.4.5: "tags
+    /// read from outside the ROI"). Absent: the whole camera view is the region.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub roi_m: Option<[f64; 4]>,
+    /// `max_speed_mps`: when positive, the bound between two samples Δt apart is
+    /// max(δ_P, v Δt), for tags read less often than the thesis' 0.08 s; 0 keeps the fixed
+    /// δ_P, 0..=100 m/s (default 0).
+    pub max_speed_mps: f64,
     /// `same_channel`: pair the two antennas' reads only on the same frequency, the
     /// f(A_1) = f(A_2) constraint of Eq. 3.37 (default true).
     pub same_channel: bool,
-    /// `multipath_step_deg`: step of the search for the multipath phase φ_m over (-π, π] in
-    /// Eq. 3.38, degrees, > 0 and <= 90 (default 1: assumed).
-    pub multipath_step_deg: f64,
+    /// `forget_after_s`: a tag unseen this long starts a new track, seconds, > 0 and <= 3600
+    /// (default 2).
+    pub forget_after_s: f64,
+    /// `max_tags`: most tags tracked at once; beyond it the longest-unseen is dropped
+    /// (counted), 1..=100000 (default 1024).
+    pub max_tags: u32,
 }
 
 impl Default for FocusParams {
     fn default() -> Self {
         Self {
-            delta_roi: 0.8,
+            method: crate::fusion::focus::Method::RfFocus,
+            delta_roi: 0.95,
             samples_n: 30,
-            top_k: 50,
+            top_k: 10,
             object_height_m: 0.0,
             reach_bound_m: 0.08,
+            roi_m: None,
+            max_speed_mps: 0.0,
             same_channel: true,
-            multipath_step_deg: 1.0,
+            forget_after_s: 2.0,
+            max_tags: 1024,
         }
     }
 }
@@ -717,11 +740,40 @@ fn validate_spec(
                 10.0,
                 " m",
             );
+            if let Some([x0, y0, x1, y1]) = p.roi_m {
+                let ok = [x0, y0, x1, y1]
+                    .iter()
+                    .all(|v| v.is_finite() && v.abs() <= 1000.0)
+                    && x0 < x1
+                    && y0 < y1;
+                if !ok {
+                    c.push(
+                        format!("{pkey}.roi_m"),
+                        format!(
+                            "must be [x_min, y_min, x_max, y_max] in metres (finite, within \
+                             ±1000, min < max), got [{x0}, {y0}, {x1}, {y1}]"
+                        ),
+                    );
+                }
+            }
+            c.range_f64(
+                &format!("{pkey}.max_speed_mps"),
+                p.max_speed_mps,
+                0.0,
+                100.0,
+                " m/s",
+            );
             c.positive_f64(
-                &format!("{pkey}.multipath_step_deg"),
-                p.multipath_step_deg,
-                90.0,
-                " deg",
+                &format!("{pkey}.forget_after_s"),
+                p.forget_after_s,
+                3600.0,
+                " s",
+            );
+            c.range_u64(
+                &format!("{pkey}.max_tags"),
+                u64::from(p.max_tags),
+                1,
+                100_000,
             );
             TaskSpec::Focus {
                 params: p,

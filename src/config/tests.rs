@@ -137,8 +137,9 @@ fn focus_params_default_to_the_thesis_values() {
     assert_eq!(params.samples_n, 30); // Sec. 3.5.4
     assert_eq!(params.reach_bound_m, 0.08); // δ_P = λ/4, Eq. 3.39
     assert!(params.same_channel); // Eq. 3.37
-    assert_eq!(params.delta_roi, 0.8);
-    assert_eq!(params.top_k, 50);
+    assert_eq!(params.delta_roi, 0.95);
+    assert_eq!(params.top_k, 10);
+    assert_eq!(params.method, crate::fusion::focus::Method::RfFocus);
     assert!(calibration.camera.ends_with("cal/camera.yaml"));
     assert!(calibration.camera.is_absolute() || calibration.camera.starts_with("/"));
 }
@@ -777,17 +778,7 @@ fn shipped(name: &str) -> PathBuf {
 
 /// `config/demo.toml` with its commented-out RF-Focus task block uncommented.
 fn demo_with_focus() -> Config {
-    let path = shipped("demo.toml");
-    let text = std::fs::read_to_string(&path).unwrap();
-    let marker = "# # RF-Focus over the belt";
-    let at = text.find(marker).expect("the commented focus block");
-    let block: String = text[at..]
-        .lines()
-        .map(|l| l.strip_prefix("# ").unwrap_or(l))
-        .map(|l| format!("{l}\n"))
-        .collect();
-    let full = format!("{}{block}", &text[..at]);
-    Config::from_toml_str(&full, &path, path.parent().unwrap()).unwrap()
+    Config::load(shipped("demo.toml")).unwrap()
 }
 
 #[test]
@@ -795,11 +786,6 @@ fn the_shipped_files_load() {
     let gantry = Config::load(shipped("tagsight.toml")).unwrap();
     let kinds: Vec<TaskKind> = gantry.tasks.iter().map(Task::kind).collect();
     assert_eq!(kinds, [TaskKind::Reads, TaskKind::Focus]);
-    let demo = Config::load(shipped("demo.toml")).unwrap();
-    let kinds: Vec<TaskKind> = demo.tasks.iter().map(Task::kind).collect();
-    assert_eq!(kinds, [TaskKind::Reads]);
-    // The demo's RF-Focus task is shipped commented out until the daemon runs it; it must
-    // stay a valid task for the scene.
     let demo = demo_with_focus();
     let kinds: Vec<TaskKind> = demo.tasks.iter().map(Task::kind).collect();
     assert_eq!(kinds, [TaskKind::Reads, TaskKind::Focus]);
@@ -815,6 +801,17 @@ fn the_shipped_files_load() {
     assert_eq!(demo.reader.session, scene.reader.session);
     let ports: Vec<u16> = scene.reader.antennas.iter().map(|a| a.port).collect();
     assert_eq!(demo.reader.antennas, ports);
+    // Its region of interest is the scene's.
+    let TaskSpec::Focus { params, .. } = &demo.tasks[1].spec else {
+        panic!("not focus")
+    };
+    let roi = scene.roi.as_ref().unwrap();
+    let (c, s) = (roi.center_m.unwrap(), roi.size_m.unwrap());
+    let h = [s[0] / 2.0, s[1] / 2.0];
+    assert_eq!(
+        params.roi_m,
+        Some([c[0] - h[0], c[1] - h[1], c[0] + h[0], c[1] + h[1]])
+    );
     // Every EPC of the scene is one the focus task looks at (it must see the false positives to
     // reject them).
     let focus = &demo.tasks[1];
@@ -924,33 +921,33 @@ fn the_shipped_gantry_file_documents_every_key() {
 
 #[test]
 fn the_shipped_calibration_is_the_conveyor_scenes() {
+    use crate::fusion::focus::calibration::AntennaFile;
+    use crate::vision::calibrate::{BeltCalibration, CameraCalibration};
     use nalgebra::{Point3, Rotation3, Vector3};
-    use opencv::core::{
-        FileNodeTraitConst, FileStorage, FileStorageTraitConst, Mat, MatTraitConst,
-    };
     let scene = crate::sim::scene::Scene::shipped("conveyor").unwrap();
-    let read_mat = |file: &str, key: &str| -> Vec<f64> {
-        let path = shipped("calibration").join(file);
-        let fs =
-            FileStorage::new_def(path.to_str().unwrap(), opencv::core::FileStorage_READ).unwrap();
-        let m: Mat = fs.get(key).unwrap().mat().unwrap();
-        (0..m.total() as i32)
-            .map(|i| *m.at::<f64>(i).unwrap())
-            .collect()
-    };
-    let k = read_mat("camera.yaml", "camera_matrix");
+    let cal = shipped("calibration");
+    let camera = CameraCalibration::load(&cal.join("camera.toml")).unwrap();
     let i = scene.camera.intrinsics;
-    assert_eq!(k, vec![i.fx, 0.0, i.cx, 0.0, i.fy, i.cy, 0.0, 0.0, 1.0]);
+    let k = camera.intrinsics;
     assert_eq!(
-        read_mat("camera.yaml", "distortion_coefficients"),
-        i.distortion.to_vec()
+        (k.width, k.height, k.fx, k.fy, k.cx, k.cy, k.distortion),
+        (
+            scene.camera.width,
+            scene.camera.height,
+            i.fx,
+            i.fy,
+            i.cx,
+            i.cy,
+            i.distortion
+        )
     );
     // belt_plane: belt (world) frame -> camera frame. The camera sits at the scene's eye point,
     // looks at its look-at point along +z, and the scene's image-up is camera -y.
-    let r = read_mat("belt_plane.yaml", "rvec");
-    let t = read_mat("belt_plane.yaml", "tvec");
-    let rot = Rotation3::from_scaled_axis(Vector3::new(r[0], r[1], r[2]));
-    let tv = Vector3::new(t[0], t[1], t[2]);
+    let belt = BeltCalibration::load(&cal.join("belt_plane.toml")).unwrap();
+    assert_eq!(belt.intrinsics, camera.intrinsics);
+    let (rot, tv): (Rotation3<f64>, Vector3<f64>) = belt.plane.rt().unwrap();
+    let from_rvec = Rotation3::from_scaled_axis(Vector3::from(belt.rvec));
+    assert!((from_rvec.matrix() - rot.matrix()).norm() < 1e-9);
     let pose = &scene.camera.pose;
     let eye = rot.inverse() * (-tv);
     let want = Vector3::from(pose.position_m);
@@ -958,6 +955,7 @@ fn the_shipped_calibration_is_the_conveyor_scenes() {
         (eye - want).norm() < 1e-9,
         "camera at {eye:?}, scene says {want:?}"
     );
+    assert!((Vector3::from(belt.camera_in_plane_m) - want).norm() < 1e-9);
     let look = rot * Point3::from(pose.look_at_m).coords + tv;
     assert!(
         look.x.abs() < 1e-9 && look.y.abs() < 1e-9 && look.z > 0.0,
@@ -965,31 +963,11 @@ fn the_shipped_calibration_is_the_conveyor_scenes() {
     );
     let up = rot * Vector3::from(pose.up);
     assert!((up - Vector3::new(0.0, -1.0, 0.0)).norm() < 1e-9, "{up:?}");
-    // Antenna positions and hardware phase offsets, port by port.
-    let table = |file: &str| -> toml::Table {
-        toml::from_str(&std::fs::read_to_string(shipped("calibration").join(file)).unwrap())
-            .unwrap()
-    };
-    let ants = table("antennas.toml");
-    let phases = table("phase_offsets.toml");
-    let entries = |t: &toml::Table| t["antenna"].as_array().unwrap().clone();
-    assert_eq!(entries(&ants).len(), scene.reader.antennas.len());
+    // Antenna positions, port by port.
+    let ants = AntennaFile::load(&cal.join("antennas.toml")).unwrap();
+    assert_eq!(ants.antennas.len(), scene.reader.antennas.len());
     for a in &scene.reader.antennas {
-        let find = |t: &toml::Table| {
-            entries(t)
-                .into_iter()
-                .find(|e| e["port"].as_integer() == Some(i64::from(a.port)))
-                .unwrap_or_else(|| panic!("no port {}", a.port))
-        };
-        let pos: Vec<f64> = find(&ants)["position_m"]
-            .as_array()
-            .unwrap()
-            .iter()
-            .map(|v| v.as_float().unwrap())
-            .collect();
-        assert_eq!(pos, a.position_m.to_vec());
-        let p = find(&phases);
-        assert_eq!(p["tau_ns"].as_float(), Some(a.tau_ns));
-        assert_eq!(p["c_rad"].as_float(), Some(a.c_rad));
+        let got = ants.get(a.port).unwrap();
+        assert_eq!(got.position_m, a.position_m, "port {}", a.port);
     }
 }

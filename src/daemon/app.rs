@@ -2,11 +2,12 @@
 //! subscribes to, where its results go. The CLI (`tagsight run`, `tagsight replay --config`)
 //! starts what this builds; nothing here touches sockets, devices or signals.
 
-use crate::config::{Config, Task as TaskConfig, TaskKind, TaskSpec as TaskKindSpec};
+use crate::config::{Config, Task as TaskConfig, TaskSpec as TaskKindSpec};
 use crate::publish::{PublishHandle, SendOutcome};
 use crate::results::{TaskId, TaskResult};
 use crate::sync::{EpcFilter, Subscription, SyncMode, SyncSettings};
 
+use super::focus::{FocusSetupFiles, FocusTask, SharedFocusCounters};
 use super::graph::TaskSpec;
 use super::task::{ReadsTask, ResultSink, Task};
 
@@ -16,7 +17,7 @@ pub enum AppError {
     /// A task kind this build cannot run yet.
     #[error(
         "tasks[{index}] ({name}): the `{kind}` task is not implemented in this version of \
-         tagsight; only `reads` runs today"
+         tagsight; only `reads` and `focus` run today"
     )]
     NotImplemented {
         /// Its place in the list.
@@ -25,6 +26,16 @@ pub enum AppError {
         name: String,
         /// Its kind.
         kind: &'static str,
+    },
+    /// A focus task's calibration or parameters are unusable.
+    #[error("tasks[{index}] ({name}): {source}")]
+    Focus {
+        /// Its place in the list.
+        index: usize,
+        /// Its name.
+        name: String,
+        /// Why.
+        source: Box<super::focus::FocusTaskError>,
     },
     /// A task's EPC filter is not valid hex (the config validates it; this is a second line).
     #[error("tasks[{index}].epcs: {why}")]
@@ -76,24 +87,66 @@ pub fn subscription(index: usize, t: &TaskConfig) -> Result<Subscription, AppErr
 /// The graph's tasks for `cfg`, each sending its results through `sink(id)`.
 ///
 /// # Errors
-/// [`AppError::NotImplemented`] for a fusion task kind this build does not have yet.
+/// As [`build_tasks`].
 pub fn task_specs(
     cfg: &Config,
-    mut sink: impl FnMut(TaskId) -> Box<dyn ResultSink>,
+    sink: impl FnMut(TaskId) -> Box<dyn ResultSink>,
 ) -> Result<Vec<TaskSpec>, AppError> {
+    build_tasks(cfg, sink).map(|t| t.specs)
+}
+
+/// The graph's tasks, and a view of each focus task's counters.
+pub struct Tasks {
+    /// For [`super::graph::GraphSpec::tasks`].
+    pub specs: Vec<TaskSpec>,
+    /// Each focus task's id and counters (updated after every sample).
+    pub focus: Vec<(TaskId, SharedFocusCounters)>,
+}
+
+/// The graph's tasks for `cfg`, each sending its results through `sink(id)`. A focus task's
+/// calibration files are read and checked here, once, and the task is built once to check
+/// its parameters, so that a bad file stops the start with a clear error.
+///
+/// # Errors
+/// [`AppError::Focus`] for a focus task whose files or parameters are unusable,
+/// [`AppError::NotImplemented`] for a fusion task kind this build does not have yet,
+/// [`AppError::Epcs`] for an EPC filter the synchroniser refuses.
+pub fn build_tasks(
+    cfg: &Config,
+    mut sink: impl FnMut(TaskId) -> Box<dyn ResultSink>,
+) -> Result<Tasks, AppError> {
     let mut specs = Vec::new();
+    let mut focus = Vec::new();
     for (index, t) in cfg.tasks.iter().enumerate() {
         let id = t.id;
-        let factory: super::task::TaskFactory = match t.kind() {
-            TaskKind::Reads => {
+        let factory: super::task::TaskFactory = match &t.spec {
+            TaskKindSpec::Reads => {
                 let task = t.clone();
-                Box::new(move || Box::new(ReadsTask::new(id, task.clone())) as Box<dyn Task>)
+                Box::new(move || Ok(Box::new(ReadsTask::new(id, task.clone())) as Box<dyn Task>))
             }
-            kind => {
+            TaskKindSpec::Focus { calibration, .. } => {
+                let err = |source| AppError::Focus {
+                    index,
+                    name: t.name.clone(),
+                    source: Box::new(source),
+                };
+                let files = FocusSetupFiles::load(calibration, &t.antennas).map_err(err)?;
+                let shared = SharedFocusCounters::default();
+                // Built once here so that bad parameters stop the start.
+                FocusTask::new(id, t.clone(), files.clone(), shared.clone()).map_err(err)?;
+                focus.push((id, shared.clone()));
+                let task = t.clone();
+                Box::new(move || {
+                    FocusTask::new(id, task.clone(), files.clone(), shared.clone())
+                        .map(|f| Box::new(f) as Box<dyn Task>)
+                        .map_err(|e| e.to_string())
+                })
+            }
+            TaskKindSpec::Mvo { .. } | TaskKindSpec::Orien3d { .. } => {
                 return Err(AppError::NotImplemented {
                     index,
                     name: t.name.clone(),
-                    kind: kind.name(),
+                    kind: t.kind().name(),
                 })
             }
         };
@@ -105,7 +158,7 @@ pub fn task_specs(
             sink: sink(id),
         });
     }
-    Ok(specs)
+    Ok(Tasks { specs, focus })
 }
 
 /// Whether any task needs camera frames (with pixels).

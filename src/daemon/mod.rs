@@ -10,7 +10,9 @@
 //! - [`status`]: the status service's content from the counters.
 
 pub mod app;
+pub mod collect;
 pub mod counters;
+pub mod focus;
 pub mod graph;
 pub mod inbox;
 pub mod notify;

@@ -29,8 +29,8 @@ pub trait Task: Send {
     fn reload(&mut self, new: &TaskConfig) -> Result<(), String>;
 }
 
-/// Builds a task; called again to restart it after a panic.
-pub type TaskFactory = Box<dyn Fn() -> Box<dyn Task> + Send>;
+/// Builds a task; called again to restart it after a panic. `Err` (why) gives the task up.
+pub type TaskFactory = Box<dyn Fn() -> Result<Box<dyn Task>, String> + Send>;
 
 /// What a task's inbox carries.
 pub enum TaskInput {
@@ -57,7 +57,15 @@ pub fn run_task(
     counters: Arc<TaskCounters>,
     mut sink: Box<dyn ResultSink>,
 ) {
-    let mut task = factory();
+    let give_up = |why: String| {
+        tracing::error!(%why, "the task cannot be built; giving it up");
+        counters.set_state(TaskState::Stopped);
+        inbox.close();
+    };
+    let mut task = match factory() {
+        Ok(t) => t,
+        Err(why) => return give_up(why),
+    };
     let mut out = Vec::new();
     counters.set_state(TaskState::Running);
     while let Some(input) = inbox.recv() {
@@ -79,7 +87,10 @@ pub fn run_task(
                         return;
                     }
                     counters.set_state(TaskState::Restarting);
-                    task = factory();
+                    task = match factory() {
+                        Ok(t) => t,
+                        Err(why) => return give_up(why),
+                    };
                     counters.set_state(TaskState::Running);
                     continue;
                 }

@@ -265,6 +265,28 @@ impl FocusTracker {
     /// A tracker with any scorer (an evaluation's own variant, say).
     ///
     /// # Errors
+    /// Replaces the parameters on a running tracker (SIGHUP): δ_ROI, δ_P, the speed bound,
+    /// forgetting and the track limit apply from the next frame; centre choices already made
+    /// keep the δ_P they were made with. N cannot change here (the windows would no longer be
+    /// N long): build a new tracker for that.
+    ///
+    /// # Errors
+    /// [`FocusError::InvalidParams`] for values out of range or a different N.
+    pub fn set_params(&mut self, params: FocusParams) -> Result<(), FocusError> {
+        let mut problems = params.problems();
+        if params.samples != self.params.samples {
+            problems.push(format!(
+                "samples = {}: N of a running tracker is {} and cannot change",
+                params.samples, self.params.samples
+            ));
+        }
+        if !problems.is_empty() {
+            return Err(FocusError::InvalidParams(problems));
+        }
+        self.params = params;
+        Ok(())
+    }
+
     /// As [`FocusTracker::new`].
     pub fn with_scorer(
         params: FocusParams,

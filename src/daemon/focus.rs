@@ -1,0 +1,450 @@
+//! The `focus` task actor: RF-Focus (thesis ch. 3) on the synced stream. Per frame:
+//! GMM foreground (MOG2, Sec. 3.4.1) → Edge Boxes proposals on the foreground, top K by
+//! objectness → each box's centroid back-projected onto the belt plane lifted to the tags'
+//! height (Sec. 3.4.2) → a world point; per tag, the two antennas' reads the sync actor matched
+//! to the frame (Eq. 3.37) → [`FocusTracker`] (Eq. 3.6, 3.38–3.41) → an [`Identity`] and a
+//! [`Trajectory`] for every decision, published as they become available.
+//!
+//! This file is glue only: the vision lives in [`crate::vision`], the math in
+//! [`crate::fusion::focus`]. What can go wrong per frame (a frame without pixels, an OpenCV
+//! failure, a centroid whose ray misses the plane) is skipped and counted in
+//! [`FocusTaskCounters`]; what can go wrong at start (a missing or malformed calibration file,
+//! antennas not in the file, parameters out of range) is a [`FocusTaskError`] before the graph
+//! starts. Nothing here publishes a NaN: the tracker never yields one, and boxes and world
+//! points are checked before they are handed on.
+
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+use std::sync::{Arc, Mutex};
+
+use crate::config::{FocusCalibration, FocusParams, Task as TaskConfig, TaskSpec};
+use crate::fusion::focus::calibration::{AntennaFile, AntennaFileError};
+use crate::fusion::focus::observation::{AntennaPair, Proposal, TagObservation};
+use crate::fusion::focus::offsets::{OffsetTableError, PhaseOffsetTable};
+use crate::fusion::focus::tracker::{
+    Decision, FocusCounters, FocusError, FocusParams as TrackerParams, FocusSetup, FocusTracker,
+};
+use crate::model::{Epc, TagRead};
+use crate::results::{Identity, PixelBox, TaskId, TaskResult, Trajectory, TrajectoryPoint};
+use crate::sync::SyncedSample;
+use crate::vision::calibrate::{BeltCalibration, CalibrationError, CameraCalibration};
+use crate::vision::foreground::{Foreground, ForegroundParams};
+use crate::vision::plane::{pixel_to_plane, CameraIntrinsics, PlanePose};
+use crate::vision::proposals::{ProposalParams, Proposer};
+use crate::vision::VisionError;
+
+use super::task::Task;
+
+/// Why a `focus` task cannot start.
+#[derive(Debug, thiserror::Error)]
+pub enum FocusTaskError {
+    /// The task is not a `focus` task.
+    #[error("task `{0}` is not a focus task")]
+    NotFocus(String),
+    /// A camera or belt-plane file is missing or wrong.
+    #[error("calibration: {0}")]
+    Camera(#[from] CalibrationError),
+    /// The antenna file is missing or wrong.
+    #[error("calibration: {0}")]
+    Antennas(#[from] AntennaFileError),
+    /// The antenna file lacks one of the task's antennas, or their geometry is unusable.
+    #[error("calibration {}: {why}", path.display())]
+    AntennaPair {
+        /// The antenna file.
+        path: PathBuf,
+        /// What is wrong.
+        why: String,
+    },
+    /// The phase-offset table is missing or wrong.
+    #[error("calibration: {0}")]
+    Offsets(#[from] OffsetTableError),
+    /// The camera file and the belt-plane file disagree on the image size.
+    #[error(
+        "calibration: {} is for {}x{} images, {} for {}x{}",
+        camera.display(), cw, ch, belt.display(), bw, bh
+    )]
+    SizeMismatch {
+        /// The camera file.
+        camera: PathBuf,
+        /// Its image size.
+        cw: u32,
+        /// Its image size.
+        ch: u32,
+        /// The belt-plane file.
+        belt: PathBuf,
+        /// Its image size.
+        bw: u32,
+        /// Its image size.
+        bh: u32,
+    },
+    /// The tracker refuses the parameters or the calibration.
+    #[error("{0}")]
+    Tracker(#[from] FocusError),
+    /// The vision side refuses its parameters.
+    #[error("vision: {0}")]
+    Vision(#[from] VisionError),
+}
+
+/// Everything a `focus` task is built from, loaded and checked once at start.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FocusSetupFiles {
+    /// The camera (from the camera file).
+    pub intrinsics: CameraIntrinsics,
+    /// The belt plane's pose in the camera frame (from the belt-plane file).
+    pub plane: PlanePose,
+    /// The task's two antennas, positions in the belt frame (from the antenna file).
+    pub antennas: AntennaPair,
+    /// φ_h*(A, f) (from the phase-offset file).
+    pub offsets: PhaseOffsetTable,
+}
+
+impl FocusSetupFiles {
+    /// Loads the four files of a focus task for its antennas `ports` (two, the config checks).
+    ///
+    /// # Errors
+    /// [`FocusTaskError`] naming the file and what is wrong with it.
+    pub fn load(cal: &FocusCalibration, ports: &[u16]) -> Result<Self, FocusTaskError> {
+        let camera = CameraCalibration::load(&cal.camera)?;
+        let belt = BeltCalibration::load(&cal.belt_plane)?;
+        let (ci, bi) = (camera.intrinsics, belt.intrinsics);
+        if (ci.width, ci.height) != (bi.width, bi.height) {
+            return Err(FocusTaskError::SizeMismatch {
+                camera: cal.camera.clone(),
+                cw: ci.width,
+                ch: ci.height,
+                belt: cal.belt_plane.clone(),
+                bw: bi.width,
+                bh: bi.height,
+            });
+        }
+        if ci != bi {
+            tracing::warn!(
+                camera = %cal.camera.display(),
+                belt = %cal.belt_plane.display(),
+                "the belt-plane calibration was made with other intrinsics than the camera file's; \
+                 using the camera file's"
+            );
+        }
+        let file = AntennaFile::load(&cal.antennas)?;
+        let pair_err = |why: String| FocusTaskError::AntennaPair {
+            path: cal.antennas.clone(),
+            why,
+        };
+        let (first, second) = match ports {
+            [a, b] => (*a, *b),
+            _ => {
+                return Err(pair_err(format!(
+                    "a focus task needs two antennas, got {ports:?}"
+                )))
+            }
+        };
+        let antennas = file.pair(first, second).map_err(pair_err)?;
+        let offsets = PhaseOffsetTable::load(&cal.phase_offsets)?;
+        Ok(Self {
+            intrinsics: ci,
+            plane: belt.plane,
+            antennas,
+            offsets,
+        })
+    }
+}
+
+/// What the vision side is asked to do, from the task's parameters.
+fn proposal_params(p: &FocusParams) -> ProposalParams {
+    ProposalParams {
+        top_k: p.top_k as usize,
+        ..ProposalParams::default()
+    }
+}
+
+/// The tracker's parameters from the task's (`forget_after_s` to ns, saturating).
+pub fn tracker_params(p: &FocusParams) -> TrackerParams {
+    TrackerParams {
+        samples: p.samples_n as usize,
+        reach_m: p.reach_bound_m,
+        max_speed_mps: p.max_speed_mps,
+        roi_threshold: p.delta_roi,
+        forget_after_ns: (p.forget_after_s * 1e9).min(i64::MAX as f64) as i64,
+        max_tags: p.max_tags as usize,
+    }
+}
+
+/// Frames and proposals skipped, cumulative (beside the tracker's own [`FocusCounters`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize)]
+pub struct FocusTaskCounters {
+    /// Samples received.
+    pub samples: u64,
+    /// Samples whose frame had no pixels (replay without video): nothing to see, skipped.
+    pub frames_without_image: u64,
+    /// Frames the vision side failed on (OpenCV error, wrong size): skipped.
+    pub vision_errors: u64,
+    /// Proposals whose centroid did not map onto the belt plane: dropped.
+    pub unmappable_proposals: u64,
+    /// Proposals whose centroid maps outside `roi_m`: dropped.
+    pub outside_roi: u64,
+    /// Proposals handed to the tracker.
+    pub proposals: u64,
+    /// The tracker's counters.
+    pub tracker: FocusCounters,
+}
+
+/// A shared view of a focus task's counters (for status, evaluation and tests).
+pub type SharedFocusCounters = Arc<Mutex<FocusTaskCounters>>;
+
+/// The `focus` task (module documentation).
+pub struct FocusTask {
+    id: TaskId,
+    config: TaskConfig,
+    params: FocusParams,
+    setup: FocusSetupFiles,
+    foreground: Foreground,
+    proposer: Proposer,
+    tracker: FocusTracker,
+    counters: FocusTaskCounters,
+    shared: SharedFocusCounters,
+    // Scratch, reused per frame.
+    by_epc: BTreeMap<Epc, Vec<TagRead>>,
+}
+
+impl std::fmt::Debug for FocusTask {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("FocusTask")
+            .field("id", &self.id)
+            .field("params", &self.params)
+            .field("counters", &self.counters)
+            .finish()
+    }
+}
+
+impl FocusTask {
+    /// Builds the task `config` (a `focus` task) with id `id` from already loaded calibration.
+    ///
+    /// # Errors
+    /// [`FocusTaskError`] when the parameters or calibration are unusable.
+    pub fn new(
+        id: TaskId,
+        config: TaskConfig,
+        setup: FocusSetupFiles,
+        shared: SharedFocusCounters,
+    ) -> Result<Self, FocusTaskError> {
+        let TaskSpec::Focus { params, .. } = &config.spec else {
+            return Err(FocusTaskError::NotFocus(config.name.clone()));
+        };
+        let params = params.clone();
+        let tracker = FocusTracker::new(FocusSetup {
+            params: tracker_params(&params),
+            antennas: setup.antennas,
+            offsets: setup.offsets.clone(),
+            method: params.method,
+        })?;
+        Ok(Self {
+            id,
+            foreground: Foreground::new(ForegroundParams::default())?,
+            proposer: Proposer::new(proposal_params(&params))?,
+            tracker,
+            params,
+            config,
+            setup,
+            counters: FocusTaskCounters::default(),
+            shared,
+            by_epc: BTreeMap::new(),
+        })
+    }
+
+    /// The counters so far.
+    pub fn counters(&self) -> FocusTaskCounters {
+        self.counters
+    }
+
+    /// This frame's proposals with their world points (Sec. 3.4.1–3.4.2), or `None` when the
+    /// frame cannot be looked at (counted).
+    fn proposals(&mut self, sample: &SyncedSample) -> Option<Vec<Proposal>> {
+        let Some(image) = sample.frame.as_ref().and_then(|f| f.image.as_ref()) else {
+            self.counters.frames_without_image += 1;
+            return None;
+        };
+        let what = sample
+            .frame
+            .as_ref()
+            .map_or_else(|| "frame".to_owned(), |f| format!("frame {}", f.index));
+        let boxes = self
+            .foreground
+            .apply(image, &what)
+            .and_then(|fg| self.proposer.in_foreground(image, &fg, &what));
+        let boxes = match boxes {
+            Ok(b) => b,
+            Err(e) => {
+                self.counters.vision_errors += 1;
+                tracing::debug!(error = %e, "frame skipped");
+                return None;
+            }
+        };
+        let mut out = Vec::with_capacity(boxes.len());
+        for b in boxes {
+            let centre = b.bbox.centre();
+            match pixel_to_plane(
+                &self.setup.intrinsics,
+                &self.setup.plane,
+                centre,
+                self.params.object_height_m,
+            ) {
+                Ok(p) if !in_region(self.params.roi_m, p.plane_m) => {
+                    self.counters.outside_roi += 1;
+                }
+                Ok(p) => out.push(Proposal {
+                    bbox: result_box(&b.bbox),
+                    world: p.plane_m.into(),
+                }),
+                Err(_) => self.counters.unmappable_proposals += 1,
+            }
+        }
+        self.counters.proposals += out.len() as u64;
+        Some(out)
+    }
+
+    /// The frame's reads, one observation per EPC (the sync actor matched at most one read per
+    /// EPC and antenna, Eq. 3.37).
+    fn observations(&mut self, sample: &SyncedSample) -> Vec<TagObservation> {
+        for v in self.by_epc.values_mut() {
+            v.clear();
+        }
+        for m in &sample.reads {
+            self.by_epc.entry(m.read.epc).or_default().push(m.read);
+        }
+        let pair = self.setup.antennas;
+        let obs = self
+            .by_epc
+            .iter()
+            .filter(|(_, reads)| !reads.is_empty())
+            .map(|(epc, reads)| TagObservation::from_reads(*epc, reads, &pair))
+            .collect();
+        // Keep the map from growing with every EPC ever seen.
+        if self.by_epc.len() > 4 * self.tracker.params().max_tags.max(1) {
+            self.by_epc.clear();
+        }
+        obs
+    }
+
+    fn publish(&self, d: &Decision, out: &mut Vec<TaskResult>) {
+        let bbox = d
+            .latest()
+            .and_then(|s| s.proposal)
+            .map(|p| p.bbox)
+            .unwrap_or_default();
+        out.push(TaskResult::Identity(Identity {
+            task: self.id,
+            utc_ns: d.t,
+            epc: d.epc,
+            in_roi: d.in_roi,
+            score: d.score,
+            bbox,
+        }));
+        let points: Vec<TrajectoryPoint> = d
+            .trajectory
+            .iter()
+            .filter_map(|s| {
+                s.proposal.map(|p| TrajectoryPoint {
+                    utc_ns: s.t,
+                    position_m: [p.world.x, p.world.y, p.world.z],
+                    bbox: p.bbox,
+                })
+            })
+            .collect();
+        if !points.is_empty() {
+            out.push(TaskResult::Trajectory(Trajectory {
+                task: self.id,
+                utc_ns: d.t,
+                epc: d.epc,
+                points,
+            }));
+        }
+    }
+}
+
+/// Whether the belt-plane point `p` lies in `roi` (`[x_min, y_min, x_max, y_max]`; `None`:
+/// everywhere).
+fn in_region(roi: Option<[f64; 4]>, p: [f64; 3]) -> bool {
+    roi.is_none_or(|[x0, y0, x1, y1]| (x0..=x1).contains(&p[0]) && (y0..=y1).contains(&p[1]))
+}
+
+/// A vision box (corners, f64) as a result box (origin and size, f32).
+fn result_box(b: &crate::vision::PixelBox) -> PixelBox {
+    PixelBox {
+        x: b.x0 as f32,
+        y: b.y0 as f32,
+        w: b.width() as f32,
+        h: b.height() as f32,
+    }
+}
+
+impl Task for FocusTask {
+    fn on_sample(&mut self, sample: &SyncedSample, out: &mut Vec<TaskResult>) {
+        self.counters.samples += 1;
+        // Every frame goes through the foreground model (MOG2 learns the background from
+        // all of them), even one without reads.
+        let proposals = self.proposals(sample);
+        if let Some(proposals) = proposals {
+            let tags = self.observations(sample);
+            for d in self.tracker.push_frame(sample.utc_ns, &proposals, &tags) {
+                self.publish(&d, out);
+            }
+        }
+        self.counters.tracker = self.tracker.counters();
+        if let Ok(mut s) = self.shared.lock() {
+            *s = self.counters;
+        }
+    }
+
+    fn reload(&mut self, new: &TaskConfig) -> Result<(), String> {
+        let TaskSpec::Focus {
+            params,
+            calibration,
+        } = &new.spec
+        else {
+            return Err("the task is no longer a focus task".into());
+        };
+        let TaskSpec::Focus {
+            calibration: old_cal,
+            ..
+        } = &self.config.spec
+        else {
+            return Err("not a focus task".into());
+        };
+        if new.epcs != self.config.epcs
+            || new.antennas != self.config.antennas
+            || params.same_channel != self.params.same_channel
+        {
+            return Err(
+                "epcs, antennas and same_channel shape the sync actor's subscription; they take \
+                 effect at the next start"
+                    .into(),
+            );
+        }
+        if calibration != old_cal {
+            return Err("calibration files take effect at the next start".into());
+        }
+        if params.method != self.params.method
+            || params.samples_n != self.params.samples_n
+            || params.top_k != self.params.top_k
+        {
+            // The tracker's windows and scores would be inconsistent: start it afresh.
+            let tracker = FocusTracker::new(FocusSetup {
+                params: tracker_params(params),
+                antennas: self.setup.antennas,
+                offsets: self.setup.offsets.clone(),
+                method: params.method,
+            })
+            .map_err(|e| e.to_string())?;
+            let proposer = Proposer::new(proposal_params(params)).map_err(|e| e.to_string())?;
+            self.tracker = tracker;
+            self.proposer = proposer;
+        } else {
+            self.tracker
+                .set_params(tracker_params(params))
+                .map_err(|e| e.to_string())?;
+        }
+        self.params = params.clone();
+        self.config = new.clone();
+        Ok(())
+    }
+}
