@@ -10,6 +10,9 @@
 #             tmpfiles files and the example configuration (PREFIX, DESTDIR, SYSCONFDIR aware;
 #             an existing /etc/tagsight/tagsight.toml is never overwritten)
 # make uninstall  remove what install put in place, except the configuration
+# make phase-offsets  regenerate config/calibration/phase_offsets.toml with the tool itself:
+#             simulate the phase-calibration scene (the conveyor's reader), then
+#             `tagsight calibrate phase-offsets --known-distances` on that session
 
 SHELL := /bin/bash
 # linux-libc-dev: <linux/videodev2.h>, which the v4l crate binds at build time (bindgen).
@@ -37,7 +40,7 @@ TARGET_DIR ?= $(or $(CARGO_TARGET_DIR),target)
 # The binary install-files copies (install builds it first).
 INSTALL_BIN ?= $(TARGET_DIR)/release/tagsight
 
-.PHONY: deps demo test bench fuzz clean release install install-files uninstall
+.PHONY: deps demo test bench fuzz clean release install install-files uninstall phase-offsets
 
 deps:
 	@missing=""; \
@@ -77,6 +80,22 @@ demo: deps
 	wait $$r $$s || true; \
 	echo "== the first 10 reads a subscriber of tagsight-demo/reads received:"; cat $$out/reads.jsonl; \
 	echo "== the last status a subscriber of tagsight-demo/status received:"; tail -n 1 $$out/status.jsonl
+
+# The calibration session is written here (a fixed path, so the table's header is reproducible).
+PHASE_CAL_DIR ?= /tmp/tagsight-phase-calibration
+PHASE_CAL_BIN := $(TARGET_DIR)/debug/tagsight
+phase-offsets:
+	$(CARGO) build --locked
+	rm -rf $(PHASE_CAL_DIR) && mkdir -p $(PHASE_CAL_DIR)
+	$(PHASE_CAL_BIN) simulate config/scenes/phase-calibration.toml --out $(PHASE_CAL_DIR)/known-distances
+	$(PHASE_CAL_BIN) calibrate phase-offsets $(PHASE_CAL_DIR)/known-distances \
+	  --known-distances config/calibration/phase_calibration_placements.toml \
+	  --antennas config/calibration/antennas.toml \
+	  --note "Made by \`make phase-offsets\`: a simulated calibration session of the conveyor scene's reader" \
+	  --note "(config/scenes/phase-calibration.toml: three H47 tags 43 cm below the antennas, reflector" \
+	  --note "absent), made with: tagsight simulate config/scenes/phase-calibration.toml --out $(PHASE_CAL_DIR)/known-distances" \
+	  --note "Replace it with a calibration of your own reader (config/calibration/README.md)." \
+	  --out config/calibration/phase_offsets.toml
 
 bench: deps
 	$(CARGO) bench -p llrp --bench decode

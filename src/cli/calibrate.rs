@@ -11,8 +11,8 @@
 //!
 //! `COLSxROWS` counts **inner corners** (a 10 x 7-square board is `9x6`). Each writes its file
 //! (TOML, layout in [`crate::vision::calibrate`]) and prints a JSON summary on stdout (the
-//! reprojection error, the views used and rejected). The antenna-position (Eq. 3.36) and
-//! phase-offset calibrations are to join [`CalibrateTarget`] as further variants.
+//! reprojection error, the views used and rejected). The RF calibrations (antenna positions,
+//! Eq. 3.36; hardware phase offsets, Eq. 3.16-3.35) are in [`super::calibrate_rf`].
 
 use std::path::{Path, PathBuf};
 
@@ -43,6 +43,9 @@ pub enum CalibrateTarget {
     Camera(CameraArgs),
     /// The belt plane's pose from one image of a checkerboard lying on the belt.
     Belt(BeltArgs),
+    /// The hardware phase offset per antenna and channel (thesis Eq. 3.34-3.35) from
+    /// calibration sessions.
+    PhaseOffsets(super::calibrate_rf::PhaseOffsetsArgs),
 }
 
 /// The checkerboard, as both calibrations take it.
@@ -108,11 +111,13 @@ pub struct BeltArgs {
 ///
 /// # Errors
 /// [`CliError::Calibrate`] naming the file or image and what is wrong;
-/// [`CliError::Replay`] for an unreadable session video; [`CliError::Output`].
+/// [`CliError::Replay`] for an unreadable session video; [`CliError::RfCalibrate`] for the RF
+/// calibrations; [`CliError::Output`].
 pub fn run(args: &CalibrateArgs) -> Result<(), CliError> {
     let summary = match &args.target {
         CalibrateTarget::Camera(a) => camera(a)?,
         CalibrateTarget::Belt(a) => belt(a)?,
+        CalibrateTarget::PhaseOffsets(a) => super::calibrate_rf::phase_offsets_known(a)?,
     };
     println!("{summary}");
     Ok(())

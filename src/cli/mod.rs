@@ -9,11 +9,13 @@
 //! - [`replay`]: a session directory replayed on virtual time, summarised as JSON.
 //! - [`record`]: a live reader and camera into a session directory.
 //! - [`subscribe`]: one of the daemon's iceoryx2 services, one JSON line per sample.
-//! - [`calibrate`]: camera intrinsics and the belt plane from checkerboard images.
+//! - [`calibrate`]: camera intrinsics and the belt plane from checkerboard images;
+//!   [`calibrate_rf`]: antenna positions and hardware phase offsets.
 //!
 //! Data goes to stdout, one record a line; logs and diagnostics go to stderr.
 
 pub mod calibrate;
+pub mod calibrate_rf;
 pub mod check_config;
 pub mod decode;
 pub mod emulate;
@@ -101,6 +103,10 @@ pub enum CliError {
     /// A calibration failed: the calibration's own message (it names the file or image).
     #[error(transparent)]
     Calibrate(#[from] crate::vision::calibrate::CalibrationError),
+    /// An RF calibration failed (antenna positions, phase offsets): the message names the
+    /// file, session or port.
+    #[error(transparent)]
+    RfCalibrate(#[from] calibrate_rf::RfCalibrateError),
     /// Writing to stdout failed (other than the consumer going away, which ends quietly).
     #[error("writing output: {0}")]
     Output(std::io::Error),

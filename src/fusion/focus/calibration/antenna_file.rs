@@ -121,10 +121,12 @@ impl AntennaFile {
         }
         for (i, a) in self.antennas.iter().enumerate() {
             if a.port == 0 || a.port > MAX_PORT {
-                p.push(format!("antenna[{i}].port = {}: must be 1..={MAX_PORT}", a.port));
+                p.push(format!(
+                    "antenna[{i}].port = {}: must be 1..={MAX_PORT}",
+                    a.port
+                ));
             }
-            if a
-                .position_m
+            if a.position_m
                 .iter()
                 .any(|v| !v.is_finite() || v.abs() > MAX_WORLD_COORDINATE_M)
             {
@@ -270,7 +272,11 @@ mod tests {
         };
         assert_eq!(path, Path::new("x.toml"));
         let all = problems.join("\n");
-        for want in ["frame", "antenna[1].port = 1: listed twice", "antenna[1].position_m"] {
+        for want in [
+            "frame",
+            "antenna[1].port = 1: listed twice",
+            "antenna[1].position_m",
+        ] {
             assert!(all.contains(want), "{want} missing from {all}");
         }
         let unknown = GOOD.replace("version = 1", "version = 1\ncolour = 3");

@@ -7,14 +7,18 @@
 
 pub mod antenna_file;
 pub mod antenna_position;
+pub mod input_file;
 pub mod known_distance;
+pub mod known_placements;
 pub mod reflector;
 
 pub use antenna_file::{AntennaEntry, AntennaFile, AntennaFileError};
 pub use antenna_position::{locate_antenna, AntennaFit, LocateError};
+pub use input_file::InputFileError;
 pub use known_distance::{
     hardware_offsets_from_known_distances, KnownDistanceSample, OffsetCalibration, OffsetFit,
 };
+pub use known_placements::{KnownDistancesFile, Placement, PlacementError, PlacementSkips};
 pub use reflector::{
     calibrate_with_reflector, ReflectorCalibration, ReflectorRead, ReflectorSession,
     ReflectorSkips, StepDirection, TagDistance, TagPair,

@@ -1,0 +1,245 @@
+//! The RF calibrations of `tagsight calibrate` (issue 5), registered in
+//! [`super::calibrate::CalibrateTarget`]:
+//!
+//! - `calibrate phase-offsets SESSION... --known-distances FILE [--antennas FILE] --out FILE`:
+//!   the hardware phase offset φ_h*(A, f) per antenna and channel (thesis Eq. 3.34–3.35) from
+//!   sessions with tags at known places ([`crate::fusion::focus::calibration::known_placements`]).
+//!
+//! Sessions are read with the replay source ([`crate::source::replay::Session`]); the table is
+//! written in [`PhaseOffsetTable`]'s format with a comment header saying how it was made, and a
+//! JSON summary (per entry: samples, fit quality) goes to stdout.
+
+use std::collections::BTreeMap;
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+use serde_json::json;
+
+use crate::fusion::focus::calibration::{
+    hardware_offsets_from_known_distances, AntennaFile, AntennaFileError, CalibrationError,
+    InputFileError, KnownDistancesFile, OffsetCalibration, PlacementError, PlacementSkips,
+};
+use crate::fusion::focus::offsets::{OffsetTableError, PhaseOffsetTable};
+use crate::source::replay::{ReplayError, Session};
+
+/// Why an RF calibration failed; each message names the file, session or port.
+#[derive(Debug, thiserror::Error)]
+pub enum RfCalibrateError {
+    /// An input file (measurements, placements, reflector plan) is unreadable or wrong.
+    #[error(transparent)]
+    Input(#[from] InputFileError),
+    /// The antenna-position file is unreadable or wrong.
+    #[error("antenna file {0}")]
+    Antennas(#[from] AntennaFileError),
+    /// A session directory cannot be read.
+    #[error("session {}: {source}", dir.display())]
+    Session {
+        /// The session directory.
+        dir: PathBuf,
+        /// Why.
+        source: Box<ReplayError>,
+    },
+    /// Reads and placements do not fit together.
+    #[error(transparent)]
+    Placement(#[from] PlacementError),
+    /// The estimation itself failed (no samples, inconsistent frequencies...).
+    #[error("phase-offset calibration: {0}")]
+    Calibration(#[from] CalibrationError),
+    /// Writing the table failed.
+    #[error(transparent)]
+    Table(#[from] OffsetTableError),
+    /// Writing an output file failed.
+    #[error("{}: {source}", path.display())]
+    Write {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        source: std::io::Error,
+    },
+}
+
+/// Arguments of `tagsight calibrate phase-offsets`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct PhaseOffsetsArgs {
+    /// The calibration session directories (from `tagsight record` or `simulate`).
+    #[arg(value_name = "SESSION", required = true)]
+    pub sessions: Vec<PathBuf>,
+    /// The simple route (Eq. 3.34–3.35): a file saying where each tag was (positions or
+    /// per-antenna distances, per session and time window).
+    #[arg(long, value_name = "FILE")]
+    pub known_distances: PathBuf,
+    /// The antenna positions (`antennas.toml`, from `calibrate antennas`), needed when the
+    /// placements give tag positions.
+    #[arg(long, value_name = "FILE")]
+    pub antennas: Option<PathBuf>,
+    /// A line for the table's comment header (repeatable), e.g. how the sessions were made.
+    #[arg(long, value_name = "TEXT")]
+    pub note: Vec<String>,
+    /// The table to write (TOML, PhaseOffsetTable format 1).
+    #[arg(long, value_name = "FILE")]
+    pub out: PathBuf,
+}
+
+/// The name a placement's `session` key matches: the directory's last component.
+pub fn session_name(dir: &Path) -> String {
+    dir.components()
+        .next_back()
+        .map(|c| c.as_os_str().to_string_lossy().into_owned())
+        .unwrap_or_default()
+}
+
+fn open_session(dir: &Path) -> Result<Session, RfCalibrateError> {
+    Session::open(dir).map_err(|e| RfCalibrateError::Session {
+        dir: dir.to_path_buf(),
+        source: Box::new(e),
+    })
+}
+
+/// `calibrate phase-offsets --known-distances`: reads every session, matches its reads to the
+/// placements, fits Eq. 3.34 per (antenna, channel), writes the table and returns the summary.
+///
+/// # Errors
+/// [`RfCalibrateError`] naming the file, session or what is missing.
+pub fn phase_offsets_known(a: &PhaseOffsetsArgs) -> Result<serde_json::Value, RfCalibrateError> {
+    let file = KnownDistancesFile::load(&a.known_distances)?;
+    let antennas = a.antennas.as_deref().map(AntennaFile::load).transpose()?;
+    let mut samples = Vec::new();
+    let mut skips = PlacementSkips::default();
+    let mut sessions = Vec::new();
+    let mut described = Vec::new();
+    for dir in &a.sessions {
+        let session = open_session(dir)?;
+        let name = session_name(dir);
+        let reads: Vec<_> = session.reads().iter().map(|r| r.read).collect();
+        let start = session.manifest().created_utc;
+        let before = samples.len();
+        samples.extend(file.samples(&name, start, &reads, antennas.as_ref(), &mut skips)?);
+        let used = samples.len() - before;
+        let m = session.manifest();
+        sessions.push(json!({
+            "dir": dir,
+            "name": name,
+            "scene": m.scene,
+            "seed": m.seed,
+            "reads": reads.len(),
+            "samples": used,
+        }));
+        let scene = m
+            .scene
+            .as_deref()
+            .map_or(String::new(), |s| format!("scene {s}, "));
+        let seed = m.seed.map_or(String::new(), |s| format!("seed {s}, "));
+        described.push(format!(
+            "{name} ({scene}{seed}{} reads, {used} used)",
+            reads.len()
+        ));
+    }
+    let cal = hardware_offsets_from_known_distances(&samples)?;
+    let mut command = String::from("tagsight calibrate phase-offsets");
+    for s in &a.sessions {
+        let _ = write!(command, " {}", s.display());
+    }
+    let _ = write!(
+        command,
+        " --known-distances {}",
+        a.known_distances.display()
+    );
+    if let Some(p) = &a.antennas {
+        let _ = write!(command, " --antennas {}", p.display());
+    }
+    let _ = write!(command, " --out {}", a.out.display());
+    let header = table_header(
+        "known distances (thesis Eq. 3.34-3.35)",
+        &command,
+        &described,
+        &a.note,
+    );
+    write_table(&a.out, &header, &cal.table)?;
+    Ok(json!({
+        "calibration": "phase-offsets",
+        "method": "known-distances",
+        "out": a.out,
+        "sessions": sessions,
+        "samples": samples.len(),
+        "skipped": skips,
+        "ports": port_summary(&cal),
+        "entries": entries_json(&cal),
+    }))
+}
+
+/// The comment block at the top of a written table.
+fn table_header(method: &str, command: &str, sessions: &[String], notes: &[String]) -> String {
+    let mut h = String::new();
+    h.push_str(
+        "# Hardware phase offsets phi_h*(A, f) = mod(phi_l + phi_T, pi) per antenna port and\n\
+         # hop-table channel (thesis Eq. 3.34-3.35), PhaseOffsetTable format 1\n\
+         # (src/fusion/focus/offsets.rs). Subtract from the cleaned phase (Eq. 3.6) of a read.\n",
+    );
+    let _ = writeln!(h, "# Method: {method}.");
+    for n in notes {
+        for line in n.lines() {
+            let _ = writeln!(h, "# {line}");
+        }
+    }
+    let _ = writeln!(h, "# Command: {command}");
+    for s in sessions {
+        let _ = writeln!(h, "# Session: {s}");
+    }
+    h.push('\n');
+    h
+}
+
+fn write_table(
+    path: &Path,
+    header: &str,
+    table: &PhaseOffsetTable,
+) -> Result<(), RfCalibrateError> {
+    let text = format!("{header}{}", table.to_toml_string()?);
+    std::fs::write(path, text).map_err(|source| RfCalibrateError::Write {
+        path: path.to_path_buf(),
+        source,
+    })
+}
+
+fn entries_json(cal: &OffsetCalibration) -> Vec<serde_json::Value> {
+    cal.fits
+        .iter()
+        .map(|f| {
+            json!({
+                "antenna": f.entry.antenna,
+                "channel": f.entry.channel,
+                "frequency_hz": f.entry.frequency_hz,
+                "offset_rad": f.entry.offset_rad,
+                "samples": f.samples,
+                "residual_rms_rad": f.residual_rms_rad,
+                "mean_abs_cos": f.mean_abs_cos,
+            })
+        })
+        .collect()
+}
+
+/// Per port: channels calibrated, fewest samples, worst residual and agreement.
+fn port_summary(cal: &OffsetCalibration) -> BTreeMap<String, serde_json::Value> {
+    let mut by_port: BTreeMap<u16, Vec<&crate::fusion::focus::calibration::OffsetFit>> =
+        BTreeMap::new();
+    for f in &cal.fits {
+        by_port.entry(f.entry.antenna).or_default().push(f);
+    }
+    by_port
+        .into_iter()
+        .map(|(port, fits)| {
+            let worst_rms = fits.iter().map(|f| f.residual_rms_rad).fold(0.0, f64::max);
+            let min_cos = fits.iter().map(|f| f.mean_abs_cos).fold(1.0, f64::min);
+            let min_samples = fits.iter().map(|f| f.samples).min().unwrap_or(0);
+            (
+                port.to_string(),
+                json!({
+                    "channels": fits.len(),
+                    "min_samples": min_samples,
+                    "worst_residual_rms_rad": worst_rms,
+                    "min_mean_abs_cos": min_cos,
+                }),
+            )
+        })
+        .collect()
+}

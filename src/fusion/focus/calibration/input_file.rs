@@ -1,0 +1,80 @@
+//! Reading the calibration tools' input files (tape measurements, known tag placements, the
+//! reflector plan): size-capped, UTF-8, TOML parsed into a schema with unknown keys refused,
+//! then checked, every problem named with the file. No thesis equation lives here; the files
+//! feed Eq. 3.36 (tape measurements), Eq. 3.34–3.35 ([`super::known_placements`]) and
+//! Eq. 3.16–3.35 (the reflector plan).
+
+use std::path::{Path, PathBuf};
+
+/// Largest input file read, bytes.
+pub const MAX_INPUT_FILE_BYTES: u64 = 1 << 20;
+
+/// Why an input file cannot be used.
+#[derive(Debug, thiserror::Error)]
+pub enum InputFileError {
+    /// The file could not be read.
+    #[error("{}: {source}", path.display())]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        source: std::io::Error,
+    },
+    /// The file is not TOML of the expected schema, or its content is wrong (every problem).
+    #[error("{}: {}", path.display(), problems.join("; "))]
+    Invalid {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong, each naming the key.
+        problems: Vec<String>,
+    },
+}
+
+impl InputFileError {
+    /// An [`InputFileError::Invalid`] for `path`.
+    pub fn invalid(path: &Path, problems: Vec<String>) -> Self {
+        Self::Invalid {
+            path: path.to_path_buf(),
+            problems,
+        }
+    }
+}
+
+/// Reads `path` as UTF-8 text of at most [`MAX_INPUT_FILE_BYTES`].
+///
+/// # Errors
+/// [`InputFileError::Io`]; [`InputFileError::Invalid`] for a file too large or not UTF-8.
+pub fn read_text(path: &Path) -> Result<String, InputFileError> {
+    let io = |source| InputFileError::Io {
+        path: path.to_path_buf(),
+        source,
+    };
+    let len = std::fs::metadata(path).map_err(io)?.len();
+    if len > MAX_INPUT_FILE_BYTES {
+        return Err(InputFileError::invalid(
+            path,
+            vec![format!(
+                "{len} bytes: larger than the {MAX_INPUT_FILE_BYTES} an input file may be"
+            )],
+        ));
+    }
+    let bytes = std::fs::read(path).map_err(io)?;
+    String::from_utf8(bytes)
+        .map_err(|_| InputFileError::invalid(path, vec!["not UTF-8 text".into()]))
+}
+
+/// Parses `text` into `T` (TOML), naming `path` and the line and key in the error.
+///
+/// # Errors
+/// [`InputFileError::Invalid`] with the parser's message.
+pub fn parse_toml<T: serde::de::DeserializeOwned>(
+    text: &str,
+    path: &Path,
+) -> Result<T, InputFileError> {
+    toml::from_str(text).map_err(|e| InputFileError::invalid(path, vec![e.to_string()]))
+}
+
+/// Whether every coordinate of `p` is finite and within `limit` metres of the origin.
+pub fn finite_within(p: &[f64; 3], limit: f64) -> bool {
+    p.iter().all(|v| v.is_finite() && v.abs() <= limit)
+}
