@@ -43,6 +43,8 @@ pub enum CalibrateTarget {
     Camera(CameraArgs),
     /// The belt plane's pose from one image of a checkerboard lying on the belt.
     Belt(BeltArgs),
+    /// Antenna positions from tape-measured distances to belt-plane corners (thesis Eq. 3.36).
+    Antennas(super::calibrate_rf::AntennasArgs),
     /// The hardware phase offset per antenna and channel (thesis Eq. 3.34-3.35) from
     /// calibration sessions.
     PhaseOffsets(super::calibrate_rf::PhaseOffsetsArgs),
@@ -117,6 +119,7 @@ pub fn run(args: &CalibrateArgs) -> Result<(), CliError> {
     let summary = match &args.target {
         CalibrateTarget::Camera(a) => camera(a)?,
         CalibrateTarget::Belt(a) => belt(a)?,
+        CalibrateTarget::Antennas(a) => super::calibrate_rf::antennas(a)?,
         CalibrateTarget::PhaseOffsets(a) => super::calibrate_rf::phase_offsets_known(a)?,
     };
     println!("{summary}");

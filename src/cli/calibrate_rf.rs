@@ -1,6 +1,9 @@
 //! The RF calibrations of `tagsight calibrate` (issue 5), registered in
 //! [`super::calibrate::CalibrateTarget`]:
 //!
+//! - `calibrate antennas --measurements FILE --out antennas.toml`: each antenna's position from
+//!   tape-measured distances to belt-plane corners by least squares on spheres (thesis Eq.
+//!   3.36; [`crate::fusion::focus::calibration::measurements`]), residuals reported.
 //! - `calibrate phase-offsets SESSION... --known-distances FILE [--antennas FILE] --out FILE`:
 //!   the hardware phase offset φ_h*(A, f) per antenna and channel (thesis Eq. 3.34–3.35) from
 //!   sessions with tags at known places ([`crate::fusion::focus::calibration::known_placements`]).
@@ -15,6 +18,7 @@ use std::path::{Path, PathBuf};
 
 use serde_json::json;
 
+use crate::fusion::focus::calibration::measurements::{self, LocatePortError, MeasurementFile};
 use crate::fusion::focus::calibration::{
     hardware_offsets_from_known_distances, AntennaFile, AntennaFileError, CalibrationError,
     InputFileError, KnownDistancesFile, OffsetCalibration, PlacementError, PlacementSkips,
@@ -39,6 +43,9 @@ pub enum RfCalibrateError {
         /// Why.
         source: Box<ReplayError>,
     },
+    /// An antenna could not be located (too few or degenerate corners), naming its port.
+    #[error(transparent)]
+    Locate(#[from] LocatePortError),
     /// Reads and placements do not fit together.
     #[error(transparent)]
     Placement(#[from] PlacementError),
@@ -56,6 +63,47 @@ pub enum RfCalibrateError {
         /// Why.
         source: std::io::Error,
     },
+}
+
+/// Arguments of `tagsight calibrate antennas`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct AntennasArgs {
+    /// The tape measurements: per port, corners (belt frame) and their distances.
+    #[arg(long, value_name = "FILE")]
+    pub measurements: PathBuf,
+    /// The antenna-position file to write (`antennas.toml`).
+    #[arg(long, value_name = "FILE")]
+    pub out: PathBuf,
+}
+
+/// `calibrate antennas`: Eq. 3.36 per antenna, the file written, the summary returned.
+///
+/// # Errors
+/// [`RfCalibrateError::Input`] for a bad measurement file, [`RfCalibrateError::Locate`]
+/// naming the port that cannot be located, [`RfCalibrateError::Antennas`] when writing fails.
+pub fn antennas(a: &AntennasArgs) -> Result<serde_json::Value, RfCalibrateError> {
+    let file = MeasurementFile::load(&a.measurements)?;
+    let located = file.locate()?;
+    measurements::antenna_file(&located).save(&a.out)?;
+    let ports: Vec<_> = located
+        .iter()
+        .map(|l| {
+            json!({
+                "port": l.port,
+                "position_m": [l.fit.position.x, l.fit.position.y, l.fit.position.z],
+                "residual_rms_m": l.fit.rms_m,
+                "residuals_m": l.fit.residuals_m,
+                "distances": l.distances,
+                "coplanar": l.fit.coplanar,
+            })
+        })
+        .collect();
+    Ok(json!({
+        "calibration": "antennas",
+        "measurements": a.measurements,
+        "out": a.out,
+        "antennas": ports,
+    }))
 }
 
 /// Arguments of `tagsight calibrate phase-offsets`.

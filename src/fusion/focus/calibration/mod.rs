@@ -10,6 +10,7 @@ pub mod antenna_position;
 pub mod input_file;
 pub mod known_distance;
 pub mod known_placements;
+pub mod measurements;
 pub mod reflector;
 
 pub use antenna_file::{AntennaEntry, AntennaFile, AntennaFileError};
