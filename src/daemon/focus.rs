@@ -448,3 +448,135 @@ impl Task for FocusTask {
         Ok(())
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::Config;
+    use crate::model::Frame;
+    use std::path::Path;
+
+    fn demo() -> Config {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("config/demo.toml");
+        Config::load(path).unwrap()
+    }
+
+    fn focus_of(cfg: &Config) -> (&TaskConfig, &FocusCalibration) {
+        let t = cfg
+            .tasks
+            .iter()
+            .find(|t| matches!(t.spec, TaskSpec::Focus { .. }))
+            .unwrap();
+        let TaskSpec::Focus { calibration, .. } = &t.spec else {
+            unreachable!()
+        };
+        (t, calibration)
+    }
+
+    #[test]
+    fn the_shipped_calibration_loads_and_problems_name_the_file() {
+        let cfg = demo();
+        let (_, cal) = focus_of(&cfg);
+        let files = FocusSetupFiles::load(cal, &[1, 2]).unwrap();
+        assert_eq!(files.intrinsics.width, 640);
+        assert_eq!(files.antennas.second.port, 2);
+        assert!(files.offsets.has_antenna(1) && files.offsets.has_antenna(2));
+
+        let e = FocusSetupFiles::load(cal, &[1, 3]).unwrap_err().to_string();
+        assert!(e.contains("port 3") && e.contains("antennas.toml"), "{e}");
+        let e = FocusSetupFiles::load(cal, &[1]).unwrap_err().to_string();
+        assert!(e.contains("two antennas"), "{e}");
+
+        // A belt-plane file made for another image size.
+        let dir = tempfile::tempdir().unwrap();
+        let belt = std::fs::read_to_string(&cal.belt_plane)
+            .unwrap()
+            .replace("width = 640", "width = 1280");
+        let path = dir.path().join("belt.toml");
+        std::fs::write(&path, belt).unwrap();
+        let mut other = cal.clone();
+        other.belt_plane = path;
+        let e = FocusSetupFiles::load(&other, &[1, 2])
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("640x480") && e.contains("1280x480"), "{e}");
+
+        // A phase table that is not one.
+        let path = dir.path().join("phase.toml");
+        std::fs::write(&path, "format = 1\n[[offset]]\nantenna = 1\n").unwrap();
+        let mut other = cal.clone();
+        other.phase_offsets = path;
+        let e = FocusSetupFiles::load(&other, &[1, 2])
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("phase.toml"), "{e}");
+    }
+
+    #[test]
+    fn frames_without_pixels_or_of_the_wrong_size_are_counted_never_fatal() {
+        let cfg = demo();
+        let (t, cal) = focus_of(&cfg);
+        let files = FocusSetupFiles::load(cal, &t.antennas).unwrap();
+        let shared = SharedFocusCounters::default();
+        let mut task = FocusTask::new(t.id, t.clone(), files, shared.clone()).unwrap();
+        let mut out = Vec::new();
+        let frame = |image| SyncedSample {
+            frame: Some(Arc::new(Frame {
+                index: 0,
+                utc_ns: 1,
+                image,
+            })),
+            utc_ns: 1,
+            reads: Vec::new(),
+        };
+        task.on_sample(&frame(None), &mut out);
+        let tiny = opencv::core::Mat::new_rows_cols_with_default(
+            4,
+            4,
+            opencv::core::CV_8UC3,
+            opencv::core::Scalar::all(0.0),
+        )
+        .unwrap();
+        task.on_sample(&frame(Some(tiny.clone())), &mut out);
+        // A 16-bit image is not one the vision side takes.
+        let deep = opencv::core::Mat::new_rows_cols_with_default(
+            48,
+            64,
+            opencv::core::CV_16UC1,
+            opencv::core::Scalar::all(0.0),
+        )
+        .unwrap();
+        task.on_sample(&frame(Some(deep)), &mut out);
+        assert!(out.is_empty());
+        let c = *shared.lock().unwrap();
+        assert_eq!(c.samples, 3);
+        assert_eq!(c.frames_without_image, 1);
+        assert_eq!(c.vision_errors + c.tracker.frames, 2, "{c:?}");
+        assert!(c.vision_errors >= 1, "{c:?}");
+    }
+
+    #[test]
+    fn reload_applies_thresholds_and_refuses_what_needs_a_restart() {
+        let cfg = demo();
+        let (t, cal) = focus_of(&cfg);
+        let files = FocusSetupFiles::load(cal, &t.antennas).unwrap();
+        let mut task =
+            FocusTask::new(t.id, t.clone(), files, SharedFocusCounters::default()).unwrap();
+        let with = |f: &dyn Fn(&mut FocusParams)| {
+            let mut n = t.clone();
+            if let TaskSpec::Focus { params, .. } = &mut n.spec {
+                f(params);
+            }
+            n
+        };
+        task.reload(&with(&|p| p.delta_roi = 0.5)).unwrap();
+        assert_eq!(task.tracker.params().roi_threshold, 0.5);
+        task.reload(&with(&|p| p.samples_n = 10)).unwrap();
+        assert_eq!(task.tracker.params().samples, 10);
+        let e = task.reload(&with(&|p| p.same_channel = false)).unwrap_err();
+        assert!(e.contains("same_channel"), "{e}");
+        let mut moved = t.clone();
+        moved.antennas = vec![2, 1];
+        assert!(task.reload(&moved).is_err());
+    }
+}
