@@ -22,6 +22,7 @@
 pub mod abs_cos;
 pub mod baselines;
 pub mod calibration;
+pub mod coherence;
 pub mod observation;
 pub mod offsets;
 pub mod phase;

@@ -71,15 +71,19 @@ pub enum Method {
     TellMeWhatISee,
     /// RSSI differencing, Eq. 3.42.
     RssiDiff,
+    /// Ours: RF-Focus' trajectory (Eq. 3.38–3.40) scored by its phase coherence per antenna
+    /// and channel instead of Eq. 3.41 (coherence.rs).
+    RfFocusCoherent,
 }
 
 impl Method {
     /// Every method, RF-Focus first.
-    pub const ALL: [Method; 4] = [
+    pub const ALL: [Method; 5] = [
         Method::RfFocus,
         Method::TagVision,
         Method::TellMeWhatISee,
         Method::RssiDiff,
+        Method::RfFocusCoherent,
     ];
 
     /// The name used on the command line and in reports.
@@ -89,13 +93,15 @@ impl Method {
             Method::TagVision => "tagvision",
             Method::TellMeWhatISee => "tellme",
             Method::RssiDiff => "rssi-diff",
+            Method::RfFocusCoherent => "rf-focus-coherent",
         }
     }
 
-    /// The scorer, with the thesis' settings.
+    /// The per-sample scorer, with the thesis' settings (`rf-focus-coherent` scores samples
+    /// as RF-Focus does; only its trajectory score differs).
     pub fn scorer(self) -> Box<dyn MatchScorer> {
         match self {
-            Method::RfFocus => Box::new(RfFocus),
+            Method::RfFocus | Method::RfFocusCoherent => Box::new(RfFocus),
             Method::TagVision => Box::new(TagVision),
             Method::TellMeWhatISee => Box::new(TellMeWhatISee::default()),
             Method::RssiDiff => Box::new(RssiDifference),
@@ -111,7 +117,9 @@ impl fmt::Display for Method {
 
 /// An unknown method name.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
-#[error("unknown method {0:?} (expected rf-focus, tagvision, tellme or rssi-diff)")]
+#[error(
+    "unknown method {0:?} (expected rf-focus, tagvision, tellme, rssi-diff or rf-focus-coherent)"
+)]
 pub struct UnknownMethod(pub String);
 
 impl FromStr for Method {
@@ -142,7 +150,9 @@ mod tests {
     fn names_round_trip() {
         for m in Method::ALL {
             assert_eq!(m.name().parse::<Method>().unwrap(), m);
-            assert_eq!(m.scorer().method(), m);
+            if m != Method::RfFocusCoherent {
+                assert_eq!(m.scorer().method(), m);
+            }
             let json = serde_json::to_string(&m).unwrap();
             assert_eq!(json, format!("\"{}\"", m.name()));
         }

@@ -28,8 +28,9 @@ use std::sync::Arc;
 
 use crate::model::{Epc, Timestamp};
 
+use super::coherence::{trajectory_coherence, CoherenceStep};
 use super::observation::{
-    dual_sample, AntennaPair, GeometryError, Proposal, SampleSkip, TagObservation,
+    dual_sample, AntennaPair, DualSample, GeometryError, Proposal, SampleSkip, TagObservation,
 };
 use super::offsets::PhaseOffsetTable;
 use super::phase::phase_period_distance_m;
@@ -217,7 +218,9 @@ impl Decision {
 
 struct StoredSample {
     t: Timestamp,
+    sample: DualSample,
     proposals: Arc<[Proposal]>,
+    distances: Arc<[[f64; 2]]>,
     scores: Vec<f64>,
     centre: Option<CentreChoice>,
 }
@@ -234,6 +237,8 @@ pub struct FocusTracker {
     antennas: AntennaPair,
     offsets: PhaseOffsetTable,
     scorer: Box<dyn MatchScorer>,
+    /// The method: the scorer's, or `RfFocusCoherent` over the `RfFocus` scorer.
+    method: Method,
     tracks: HashMap<Epc, Track>,
     counters: FocusCounters,
     scratch: Vec<f64>,
@@ -259,7 +264,9 @@ impl FocusTracker {
     /// the offset table with no entry for one of the antennas.
     pub fn new(setup: FocusSetup) -> Result<Self, FocusError> {
         let scorer = setup.method.scorer();
-        Self::with_scorer(setup.params, setup.antennas, setup.offsets, scorer)
+        let mut t = Self::with_scorer(setup.params, setup.antennas, setup.offsets, scorer)?;
+        t.method = setup.method;
+        Ok(t)
     }
 
     /// A tracker with any scorer (an evaluation's own variant, say).
@@ -313,6 +320,7 @@ impl FocusTracker {
             params,
             antennas,
             offsets,
+            method: scorer.method(),
             scorer,
             tracks: HashMap::new(),
             counters: FocusCounters::default(),
@@ -338,7 +346,7 @@ impl FocusTracker {
 
     /// The method in use.
     pub fn method(&self) -> Method {
-        self.scorer.method()
+        self.method
     }
 
     /// One frame at time `t`: its proposals (world points on the belt plane) and each tag's
@@ -466,7 +474,9 @@ impl FocusTracker {
         track.last_t = t;
         track.samples.push_back(StoredSample {
             t,
+            sample,
             proposals: Arc::clone(proposals),
+            distances: Arc::clone(distances),
             scores,
             centre: None,
         });
@@ -509,6 +519,28 @@ impl FocusTracker {
         if track.samples.len() < n {
             return None;
         }
+        if self.method == Method::RfFocusCoherent {
+            let samples: Vec<&StoredSample> = track.samples.iter().collect();
+            let (score, chain) = best_coherent_chain(&samples, reach_m, speed);
+            let trajectory = samples
+                .iter()
+                .zip(&chain)
+                .take(n - 1)
+                .skip(1)
+                .map(|(s, c)| TrajectoryStep {
+                    t: s.t,
+                    proposal: c.and_then(|j| s.proposals.get(j).copied()),
+                    score: c.and_then(|j| s.scores.get(j).copied()).unwrap_or(0.0),
+                })
+                .collect();
+            return Some(Decision {
+                epc: obs.epc,
+                t,
+                in_roi: is_in_roi(score, self.params.roi_threshold),
+                score,
+                trajectory,
+            });
+        }
         let interior = track.samples.range(1..n - 1);
         let centres: Vec<Option<CentreChoice>> = interior.clone().map(|s| s.centre).collect();
         let score = trajectory_score(&centres);
@@ -539,6 +571,65 @@ impl FocusTracker {
             self.counters.tracks_evicted += 1;
         }
     }
+}
+
+/// `rf-focus-coherent`'s trajectory over a tag's window (coherence.rs): from each proposal of
+/// the middle sample, the chain that follows the nearest proposal within the reachability
+/// bound into the samples before and after it (a sample without one keeps the chain where it
+/// was, and the bound grows with the time since); the chain whose phase residuals are the
+/// most coherent wins. Returns C and, per sample, the chosen proposal's index. O(M² N).
+fn best_coherent_chain(
+    samples: &[&StoredSample],
+    reach_m: f64,
+    max_speed_mps: f64,
+) -> (f64, Vec<Option<usize>>) {
+    let n = samples.len();
+    let mid = n / 2;
+    let mut best: (f64, Vec<Option<usize>>) = (0.0, vec![None; n]);
+    let Some(centre) = samples.get(mid) else {
+        return best;
+    };
+    let mut chain = vec![None; n];
+    let mut steps = Vec::with_capacity(n);
+    for (j0, start) in centre.proposals.iter().enumerate() {
+        chain.iter_mut().for_each(|c| *c = None);
+        if let Some(c) = chain.get_mut(mid) {
+            *c = Some(j0);
+        }
+        let forward: Vec<usize> = (mid + 1..n).collect();
+        let backward: Vec<usize> = (0..mid).rev().collect();
+        for order in [forward, backward] {
+            let (mut at, mut at_t) = (start.world, centre.t);
+            for l in order {
+                let Some(s) = samples.get(l) else { continue };
+                let bound = reach_bound(reach_m, max_speed_mps, (s.t - at_t).abs());
+                let nearest = s
+                    .proposals
+                    .iter()
+                    .enumerate()
+                    .map(|(j, p)| (j, p, (p.world - at).norm()))
+                    .filter(|(_, _, d)| *d <= bound)
+                    .min_by(|a, b| a.2.total_cmp(&b.2));
+                if let Some((j, p, _)) = nearest {
+                    if let Some(c) = chain.get_mut(l) {
+                        *c = Some(j);
+                    }
+                    at = p.world;
+                    at_t = s.t;
+                }
+            }
+        }
+        steps.clear();
+        steps.extend(samples.iter().zip(&chain).map(|(s, c)| CoherenceStep {
+            sample: s.sample,
+            distances_m: c.and_then(|j| s.distances.get(j).copied()),
+        }));
+        let c = trajectory_coherence(&steps);
+        if c > best.0 {
+            best = (c, chain.clone());
+        }
+    }
+    best
 }
 
 /// δ_P between two samples `dt_ns` apart: `max(δ_P, v·Δt)` (see [`FocusParams::max_speed_mps`]).
