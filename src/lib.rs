@@ -6,6 +6,8 @@
 //! - [`config`]: the daemon's TOML configuration, validated into typed settings with errors
 //!   that name the key, file, line and column.
 //! - [`daemon`]: the actor graph: sources, sync, tasks, publisher, counters.
+//! - [`eval`]: the RF-Focus evaluation against a simulated session's ground truth (ROC,
+//!   localisation error, plots; `tagsight eval`).
 //! - [`fusion`]: the thesis' estimators as plain functions (today [`fusion::focus`], RF-Focus).
 //! - [`model`]: value types shared by every stage: [`model::TagRead`], [`model::Epc`],
 //!   [`model::Frame`], [`model::Timestamp`].
@@ -28,6 +30,7 @@
 pub mod cli;
 pub mod config;
 pub mod daemon;
+pub mod eval;
 pub mod fusion;
 pub mod model;
 pub mod publish;

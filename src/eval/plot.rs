@@ -1,0 +1,354 @@
+//! The evaluation's PNG plots, drawn like the thesis' figures: the ROC of several methods on
+//! one chart (Fig. 3.18: TPR against FPR, the chance diagonal, the FPR = 0.1 reading line) and
+//! the CDF of localisation errors (Fig. 3.19). No thesis equation is computed here.
+//!
+//! Drawing is plotters' bitmap backend with its `ab_glyph` text renderer: no fontconfig or
+//! FreeType. The font is a TrueType file read once, the first found of `$TAGSIGHT_FONT` and
+//! the usual Debian paths of DejaVu Sans and Liberation Sans (`make deps` installs
+//! `fonts-dejavu-core`); without one, plotting fails with [`PlotError::NoFont`] naming the
+//! paths tried, and nothing else is affected.
+
+use std::path::{Path, PathBuf};
+use std::sync::OnceLock;
+
+use plotters::prelude::*;
+use plotters::style::FontStyle;
+
+use super::localization::cdf;
+use super::roc::Roc;
+
+/// Chart size, pixels.
+const SIZE: (u32, u32) = (800, 600);
+/// Largest font file read, bytes (DejaVu Sans is 0.7 MB).
+const MAX_FONT_BYTES: u64 = 32 << 20;
+/// Where fonts are looked for after `$TAGSIGHT_FONT`.
+const FONT_PATHS: [&str; 3] = [
+    "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf",
+    "/usr/share/fonts/truetype/liberation/LiberationSans-Regular.ttf",
+    "/usr/share/fonts/truetype/liberation2/LiberationSans-Regular.ttf",
+];
+/// The family name the charts ask for.
+const FAMILY: &str = "sans-serif";
+
+/// Why a plot was not written.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum PlotError {
+    /// No usable font file.
+    #[error("no font for the plots: tried {tried} (install fonts-dejavu-core: make deps, or set TAGSIGHT_FONT to a .ttf)")]
+    NoFont {
+        /// The paths tried and why each failed.
+        tried: String,
+    },
+    /// Drawing or writing the PNG failed.
+    #[error("{}: {message}", path.display())]
+    Draw {
+        /// The PNG being written.
+        path: PathBuf,
+        /// plotters' message.
+        message: String,
+    },
+}
+
+/// Colours of the methods, in order (the thesis' figures use about this many).
+const COLOURS: [RGBColor; 6] = [
+    RGBColor(31, 119, 180),
+    RGBColor(214, 39, 40),
+    RGBColor(44, 160, 44),
+    RGBColor(255, 127, 14),
+    RGBColor(148, 103, 189),
+    RGBColor(140, 86, 75),
+];
+
+fn colour(i: usize) -> RGBColor {
+    COLOURS.get(i % COLOURS.len()).copied().unwrap_or(BLACK)
+}
+
+/// Registers the font once per process; the outcome is remembered.
+fn ensure_font() -> Result<(), PlotError> {
+    static FONT: OnceLock<Result<(), String>> = OnceLock::new();
+    FONT.get_or_init(|| {
+        let mut tried = Vec::new();
+        let env = std::env::var_os("TAGSIGHT_FONT").map(PathBuf::from);
+        for path in env.into_iter().chain(FONT_PATHS.iter().map(PathBuf::from)) {
+            match load_font(&path) {
+                Ok(bytes) => {
+                    // The registry wants 'static bytes: one font, leaked once per process.
+                    let bytes: &'static [u8] = Box::leak(bytes.into_boxed_slice());
+                    if plotters::style::register_font(FAMILY, FontStyle::Normal, bytes).is_ok() {
+                        return Ok(());
+                    }
+                    tried.push(format!("{}: not a TrueType/OpenType font", path.display()));
+                }
+                Err(why) => tried.push(format!("{}: {why}", path.display())),
+            }
+        }
+        Err(tried.join("; "))
+    })
+    .clone()
+    .map_err(|tried| PlotError::NoFont { tried })
+}
+
+fn load_font(path: &Path) -> Result<Vec<u8>, String> {
+    let meta = std::fs::metadata(path).map_err(|e| e.to_string())?;
+    if meta.len() > MAX_FONT_BYTES {
+        return Err(format!("{} bytes is over {MAX_FONT_BYTES}", meta.len()));
+    }
+    std::fs::read(path).map_err(|e| e.to_string())
+}
+
+fn draw_err(path: &Path) -> impl Fn(String) -> PlotError + '_ {
+    move |message| PlotError::Draw {
+        path: path.to_path_buf(),
+        message,
+    }
+}
+
+/// Writes the ROC curves of `curves` (label, curve) on one chart to `path` (PNG), like
+/// Fig. 3.18: TPR against FPR, the diagonal of a chance scorer and the FPR = 0.1 line the
+/// report reads its TPR at. A curve without points (one class empty) is listed in the legend
+/// as "no ROC".
+///
+/// # Errors
+/// [`PlotError`]: no font, or drawing/writing failed.
+pub fn roc_png(path: &Path, curves: &[(&str, &Roc)]) -> Result<(), PlotError> {
+    ensure_font()?;
+    let e = draw_err(path);
+    let s = |x: &dyn std::fmt::Display| x.to_string();
+    let root = BitMapBackend::new(path, SIZE).into_drawing_area();
+    root.fill(&WHITE).map_err(|x| e(s(&x)))?;
+    let mut chart = ChartBuilder::on(&root)
+        .caption("ROI tag recognition (ROC)", (FAMILY, 24))
+        .margin(20)
+        .x_label_area_size(50)
+        .y_label_area_size(60)
+        .build_cartesian_2d(0f64..1f64, 0f64..1.02f64)
+        .map_err(|x| e(s(&x)))?;
+    chart
+        .configure_mesh()
+        .x_desc("False positive rate")
+        .y_desc("True positive rate")
+        .label_style((FAMILY, 16))
+        .axis_desc_style((FAMILY, 18))
+        .light_line_style(RGBColor(238, 238, 238))
+        .draw()
+        .map_err(|x| e(s(&x)))?;
+    chart
+        .draw_series(DashedLineSeries::new(
+            [(0.0, 0.0), (1.0, 1.0)],
+            6,
+            6,
+            RGBColor(150, 150, 150).stroke_width(1),
+        ))
+        .map_err(|x| e(s(&x)))?
+        .label("chance")
+        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 24, y)], RGBColor(150, 150, 150)));
+    chart
+        .draw_series(DashedLineSeries::new(
+            [(0.1, 0.0), (0.1, 1.0)],
+            3,
+            4,
+            BLACK.stroke_width(1),
+        ))
+        .map_err(|x| e(s(&x)))?
+        .label("FPR = 0.1")
+        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 24, y)], BLACK));
+    for (i, (name, curve)) in curves.iter().enumerate() {
+        let c = colour(i);
+        let style = c.stroke_width(2);
+        let pts: Vec<(f64, f64)> = curve.points.iter().map(|p| (p.fpr, p.tpr)).collect();
+        let label = if pts.is_empty() {
+            format!(
+                "{name} (no ROC: {} pos, {} neg)",
+                curve.positives, curve.negatives
+            )
+        } else {
+            (*name).to_string()
+        };
+        chart
+            .draw_series(LineSeries::new(pts, style))
+            .map_err(|x| e(s(&x)))?
+            .label(label)
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 24, y)], c.stroke_width(2)));
+    }
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::LowerRight)
+        .label_font((FAMILY, 16))
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .draw()
+        .map_err(|x| e(s(&x)))?;
+    root.present().map_err(|x| e(s(&x)))
+}
+
+/// Writes the CDFs of localisation errors of `series` (label, per-trial `Error_P` in 0..1) on
+/// one chart to `path` (PNG), like Fig. 3.19: the fraction of trials with an error at most x,
+/// a step function per method.
+///
+/// # Errors
+/// [`PlotError`]: no font, or drawing/writing failed.
+pub fn error_cdf_png(path: &Path, series: &[(&str, &[f64])]) -> Result<(), PlotError> {
+    ensure_font()?;
+    let e = draw_err(path);
+    let s = |x: &dyn std::fmt::Display| x.to_string();
+    let root = BitMapBackend::new(path, SIZE).into_drawing_area();
+    root.fill(&WHITE).map_err(|x| e(s(&x)))?;
+    let mut chart = ChartBuilder::on(&root)
+        .caption("ROI tag localisation (CDF of Error_P)", (FAMILY, 24))
+        .margin(20)
+        .x_label_area_size(50)
+        .y_label_area_size(60)
+        .build_cartesian_2d(0f64..1f64, 0f64..1.02f64)
+        .map_err(|x| e(s(&x)))?;
+    chart
+        .configure_mesh()
+        .x_desc("Localisation error (1 - fraction of outputs with IoU >= 0.5)")
+        .y_desc("CDF")
+        .label_style((FAMILY, 16))
+        .axis_desc_style((FAMILY, 18))
+        .light_line_style(RGBColor(238, 238, 238))
+        .draw()
+        .map_err(|x| e(s(&x)))?;
+    for (i, (name, errors)) in series.iter().enumerate() {
+        let c = colour(i);
+        let steps = cdf(errors);
+        let label = if steps.is_empty() {
+            format!("{name} (no positive trial)")
+        } else {
+            format!("{name} ({} trials)", errors.len())
+        };
+        chart
+            .draw_series(LineSeries::new(step_path(&steps), c.stroke_width(2)))
+            .map_err(|x| e(s(&x)))?
+            .label(label)
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 24, y)], c.stroke_width(2)));
+    }
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::LowerRight)
+        .label_font((FAMILY, 16))
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .draw()
+        .map_err(|x| e(s(&x)))?;
+    root.present().map_err(|x| e(s(&x)))
+}
+
+/// The polyline of an empirical CDF given as `(x, F(x))` steps: flat at 0 from x = 0, a
+/// vertical rise at each step, flat to x = 1 after the last.
+fn step_path(steps: &[(f64, f64)]) -> Vec<(f64, f64)> {
+    let mut out = Vec::with_capacity(2 * steps.len() + 2);
+    let mut level = 0.0;
+    out.push((0.0, 0.0));
+    for &(x, f) in steps {
+        out.push((x, level));
+        out.push((x, f));
+        level = f;
+    }
+    if !steps.is_empty() {
+        out.push((1.0, level));
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::eval::roc::{roc, Trial};
+
+    #[test]
+    fn the_cdf_path_rises_at_each_value_and_stays_flat_between() {
+        let p = step_path(&[(0.0, 0.5), (0.25, 1.0)]);
+        assert_eq!(
+            p,
+            vec![
+                (0.0, 0.0),
+                (0.0, 0.0),
+                (0.0, 0.5),
+                (0.25, 0.5),
+                (0.25, 1.0),
+                (1.0, 1.0)
+            ]
+        );
+    }
+
+    #[test]
+    fn both_plots_are_written_as_png_files() {
+        let dir = tempfile::tempdir().unwrap();
+        let a = roc(&[
+            Trial {
+                score: 0.9,
+                positive: true,
+            },
+            Trial {
+                score: 0.2,
+                positive: false,
+            },
+            Trial {
+                score: 0.6,
+                positive: true,
+            },
+            Trial {
+                score: 0.7,
+                positive: false,
+            },
+        ]);
+        let empty = roc(&[Trial {
+            score: 0.9,
+            positive: true,
+        }]);
+        let roc_path = dir.path().join("roc.png");
+        roc_png(&roc_path, &[("rf-focus", &a), ("tagvision", &empty)]).unwrap();
+        let cdf_path = dir.path().join("cdf.png");
+        error_cdf_png(&cdf_path, &[("rf-focus", &[0.0, 0.1, 0.5]), ("none", &[])]).unwrap();
+        for p in [roc_path, cdf_path] {
+            let bytes = std::fs::read(&p).unwrap();
+            assert_eq!(
+                &bytes[..8],
+                b"\x89PNG\r\n\x1a\n",
+                "{} is not a PNG",
+                p.display()
+            );
+            // Decoded back by an independent decoder (OpenCV), at the chart's size, and not
+            // blank: the curves and text drew pixels other than the white background.
+            let img =
+                opencv::imgcodecs::imread(p.to_str().unwrap(), opencv::imgcodecs::IMREAD_GRAYSCALE)
+                    .unwrap();
+            use opencv::prelude::*;
+            assert_eq!((img.cols(), img.rows()), (SIZE.0 as i32, SIZE.1 as i32));
+            let mut non_white = 0;
+            for y in 0..img.rows() {
+                for x in 0..img.cols() {
+                    if *img.at_2d::<u8>(y, x).unwrap() < 200 {
+                        non_white += 1;
+                    }
+                }
+            }
+            assert!(
+                non_white > 2000,
+                "{}: only {non_white} dark pixels",
+                p.display()
+            );
+        }
+    }
+
+    #[test]
+    fn an_unwritable_path_is_an_error_naming_it() {
+        let a = roc(&[
+            Trial {
+                score: 0.9,
+                positive: true,
+            },
+            Trial {
+                score: 0.2,
+                positive: false,
+            },
+        ]);
+        let path = Path::new("/nonexistent-dir/roc.png");
+        let err = roc_png(path, &[("x", &a)]).unwrap_err();
+        assert!(
+            err.to_string().contains("/nonexistent-dir/roc.png"),
+            "{err}"
+        );
+    }
+}
