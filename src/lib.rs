@@ -24,7 +24,7 @@
 //! - [`vision`]: the OpenCV boundary: foreground (MOG2), Edge Boxes proposals, pixel -> world
 //!   on the belt plane, camera and belt calibration.
 //! - [`cli`]: the subcommands of the `tagsight` binary (`emulate`, `inventory`, `decode`,
-//!   `replay`, `simulate`, `record`, `subscribe`, `run`, `check-config`): their arguments and
+//!   `replay`, `simulate`, `record`, `subscribe`, `run`, `check-config`, `calibrate`, `eval`): their arguments and
 //!   implementations. `src/main.rs` only parses and dispatches.
 
 pub mod cli;

@@ -7,8 +7,8 @@ use std::process::ExitCode;
 use anyhow::Context;
 use clap::{Parser, Subcommand};
 use tagsight::cli::{
-    calibrate, check_config, decode, emulate, inventory, record, replay, run as daemon, simulate,
-    subscribe,
+    calibrate, check_config, decode, emulate, eval, inventory, record, replay, run as daemon,
+    simulate, subscribe,
 };
 use tracing_subscriber::EnvFilter;
 
@@ -48,6 +48,9 @@ enum Command {
     /// Calibrate the camera (intrinsics) or the belt plane from checkerboard images; writes a
     /// TOML file and prints a JSON summary.
     Calibrate(calibrate::CalibrateArgs),
+    /// Run a focus task over a simulated session and score it against the session's
+    /// truth.json: ROC, localisation error, plots (DIR/report.json, roc.png, error_cdf.png).
+    Eval(eval::EvalArgs),
 }
 
 impl Command {
@@ -56,6 +59,7 @@ impl Command {
         match self {
             Command::Run(a) => Some(&a.config),
             Command::Replay(a) => a.config.as_deref(),
+            Command::Eval(a) => Some(&a.config),
             _ => None,
         }
     }
@@ -93,6 +97,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Record(args) => runtime()?.block_on(record::run(args))?,
         Command::Subscribe(args) => subscribe::run(&args)?,
         Command::Calibrate(args) => calibrate::run(&args)?,
+        Command::Eval(args) => eval::run(&args)?,
     }
     Ok(())
 }

@@ -10,6 +10,7 @@
 //! - [`record`]: a live reader and camera into a session directory.
 //! - [`subscribe`]: one of the daemon's iceoryx2 services, one JSON line per sample.
 //! - [`calibrate`]: camera intrinsics and the belt plane from checkerboard images.
+//! - [`eval`]: a focus task run over a simulated session, scored against its truth.
 //!
 //! Data goes to stdout, one record a line; logs and diagnostics go to stderr.
 
@@ -17,6 +18,7 @@ pub mod calibrate;
 pub mod check_config;
 pub mod decode;
 pub mod emulate;
+pub mod eval;
 pub mod inventory;
 pub mod output;
 pub mod record;
@@ -122,6 +124,9 @@ pub enum CliError {
         /// `--timeout`.
         secs: f64,
     },
+    /// `tagsight eval` could not evaluate (the message names the task, session or file).
+    #[error("eval: {0}")]
+    Eval(String),
     /// A second SIGINT/SIGTERM arrived during the clean stop.
     #[error("interrupted again during the clean stop; exiting at once")]
     Interrupted,

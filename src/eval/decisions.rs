@@ -2,17 +2,20 @@
 //! Sec. 3.4.5): the [`Identity`] (Γ̄ of Eq. 3.41 and `in_roi`) paired with the [`Trajectory`]
 //! (the N − 2 centre choices of Eq. 3.40) of the same decision.
 //!
-//! Pairing: the focus task publishes, per decision, one identity and one trajectory of the same
-//! EPC. Within one EPC the i-th identity is paired with the i-th trajectory, in the order the
-//! results were given (a task publishes in decision order; replay is lossless). This does not
-//! depend on which frame time each carries. Whatever cannot be paired, or is not a focus result
-//! of the evaluated task, is counted in [`ResultCounts`], never dropped unseen.
+//! Pairing: the focus task (`crate::daemon::focus`) publishes, per decision, an identity and,
+//! when at least one of the window's centre choices had a proposal, a trajectory, both carrying
+//! the decision's time (the newest sample's frame). An identity is paired with the trajectory
+//! of the same EPC and the same time (the first such, in the order given); an identity without
+//! one is a decision whose every centre choice failed (no points: its localisation counts every
+//! output wrong). A tag gets at most one decision per frame, so the pairing is unambiguous.
+//! Whatever cannot be paired, or is not a focus result of the evaluated task, is counted in
+//! [`ResultCounts`], never dropped unseen.
 
-use std::collections::{BTreeMap, VecDeque};
+use std::collections::{BTreeMap, HashMap, VecDeque};
 
 use serde::{Deserialize, Serialize};
 
-use crate::model::Timestamp;
+use crate::model::{Epc, Timestamp};
 use crate::results::{Identity, TaskId, TaskResult, Trajectory, TrajectoryPoint};
 
 /// One decision about one tag, as the evaluation sees it.
@@ -20,8 +23,8 @@ use crate::results::{Identity, TaskId, TaskResult, Trajectory, TrajectoryPoint};
 pub struct DecisionRecord {
     /// The tag, upper-case hex (as `truth.json` writes EPCs).
     pub epc: String,
-    /// The decision's time: the later of the identity's time and the trajectory's newest
-    /// point.
+    /// The decision's time: the identity's (the newest sample's frame); never before the
+    /// trajectory's newest point.
     pub t: Timestamp,
     /// Γ̄ (Eq. 3.41), the score the ROC sweeps a threshold over.
     pub score: f64,
@@ -56,10 +59,11 @@ pub struct ResultCounts {
     /// Identities with a non-finite score: they cannot be placed on a threshold axis and are
     /// left out of the decisions (the tracker never emits one).
     pub non_finite_scores: usize,
-    /// Identities with no trajectory to pair with: decisions without points (their
-    /// localisation, when positive, counts every point as wrong).
+    /// Identities with no trajectory of the same EPC and time: decisions without points (the
+    /// task publishes none when no centre choice had a proposal; their localisation, when
+    /// positive, counts every output wrong).
     pub identities_without_trajectory: usize,
-    /// Trajectories with no identity to pair with: no score, so no decision.
+    /// Trajectories with no identity of the same EPC and time: no score, so no decision.
     pub trajectories_without_identity: usize,
     /// Decisions formed.
     pub decisions: usize,
@@ -75,15 +79,17 @@ pub fn decisions_from_results(
         results: results.len(),
         ..ResultCounts::default()
     };
-    let mut identities: BTreeMap<String, VecDeque<&Identity>> = BTreeMap::new();
-    let mut trajectories: BTreeMap<String, VecDeque<&Trajectory>> = BTreeMap::new();
+    let mut identities: BTreeMap<String, Vec<&Identity>> = BTreeMap::new();
+    // Per EPC, per decision time, the trajectories in the order given.
+    let mut trajectories: BTreeMap<String, HashMap<Timestamp, VecDeque<&Trajectory>>> =
+        BTreeMap::new();
     let wanted = |t: TaskId| task.is_none_or(|w| w == t);
     for r in results {
         match r {
             TaskResult::Identity(i) if wanted(i.task) => {
                 counts.identities += 1;
                 if i.score.is_finite() {
-                    identities.entry(epc_key(i)).or_default().push_back(i);
+                    identities.entry(epc_key(&i.epc)).or_default().push(i);
                 } else {
                     counts.non_finite_scores += 1;
                 }
@@ -91,7 +97,9 @@ pub fn decisions_from_results(
             TaskResult::Trajectory(t) if wanted(t.task) => {
                 counts.trajectories += 1;
                 trajectories
-                    .entry(t.epc.to_hex().to_ascii_uppercase())
+                    .entry(epc_key(&t.epc))
+                    .or_default()
+                    .entry(t.utc_ns)
                     .or_default()
                     .push_back(t);
             }
@@ -109,13 +117,11 @@ pub fn decisions_from_results(
         let mut trs = trajectories.remove(&epc).unwrap_or_default();
         let mut list = Vec::with_capacity(ids.len());
         for i in ids {
-            let record = match trs.pop_front() {
+            let paired = trs.get_mut(&i.utc_ns).and_then(VecDeque::pop_front);
+            let record = match paired {
                 Some(t) => DecisionRecord {
                     epc: epc.clone(),
-                    t: t.points
-                        .iter()
-                        .map(|p| p.utc_ns)
-                        .fold(i.utc_ns.max(t.utc_ns), i64::max),
+                    t: t.points.iter().map(|p| p.utc_ns).fold(i.utc_ns, i64::max),
                     score: i.score,
                     in_roi: i.in_roi,
                     points: t.points.clone(),
@@ -135,16 +141,20 @@ pub fn decisions_from_results(
             };
             list.push(record);
         }
-        counts.trajectories_without_identity += trs.len();
+        counts.trajectories_without_identity += trs.values().map(VecDeque::len).sum::<usize>();
         // Stable: equal times keep publication order.
         list.sort_by_key(|d| d.t);
         counts.decisions += list.len();
         out.insert(epc, list);
     }
-    counts.trajectories_without_identity += trajectories.values().map(VecDeque::len).sum::<usize>();
+    counts.trajectories_without_identity += trajectories
+        .values()
+        .flat_map(HashMap::values)
+        .map(VecDeque::len)
+        .sum::<usize>();
     (out, counts)
 }
 
-fn epc_key(i: &Identity) -> String {
-    i.epc.to_hex().to_ascii_uppercase()
+fn epc_key(epc: &Epc) -> String {
+    epc.to_hex().to_ascii_uppercase()
 }

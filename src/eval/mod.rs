@@ -167,6 +167,9 @@ pub struct Report {
     pub settings: EvalSettings,
     /// The configuration the task ran with (filled in by the caller; `null` here).
     pub config: serde_json::Value,
+    /// What the run did: the replay's and the task's counters (filled in by the caller;
+    /// `null` here).
+    pub run: serde_json::Value,
 }
 
 impl Report {
@@ -262,6 +265,7 @@ pub fn evaluate(truth: &Truth, results: &[TaskResult], settings: &EvalSettings) 
         results: counts,
         settings: settings.clone(),
         config: serde_json::Value::Null,
+        run: serde_json::Value::Null,
     }
 }
 

@@ -91,7 +91,8 @@ fn shifted(b: [f64; 4], dx: f64) -> PixelBox {
 /// What the tracker publishes for one track of `epc` sampled at frames `samples`: once N
 /// samples are in, for each sample k a decision at its frame with score `score(k)` and the
 /// trajectory of samples k−N+2 ..= k−1, whose boxes are `bbox(frame)`. Identity first, then
-/// trajectory, as the focus task publishes them.
+/// trajectory, both at the decision's time, as the focus task (`daemon::focus`) publishes
+/// them.
 fn track(
     task: TaskId,
     epc: &str,
@@ -123,7 +124,7 @@ fn track(
         }));
         out.push(TaskResult::Trajectory(Trajectory {
             task,
-            utc_ns: points.last().map_or(t, |p| p.utc_ns),
+            utc_ns: t,
             epc: e,
             points,
         }));
@@ -543,4 +544,49 @@ fn an_empty_run_reports_nothing_and_says_so() {
     assert_eq!(r.localization_error, None);
     assert_eq!(r.undecided.len(), 3);
     assert_eq!(r.missed_roi_tags, vec![A.to_string()]);
+}
+
+#[test]
+fn trajectories_are_paired_by_time_when_some_are_not_published() {
+    let truth = conveyor_like();
+    let frames: Vec<usize> = (0..10).collect();
+    // The task publishes no trajectory for a decision without any proposal: drop the first
+    // decision's (at sample 4). The trial at sample 9 must still get its own points.
+    let mut results: Vec<TaskResult> = track(0, A, &frames, 5, |_| 0.9, |_| xywh(BOX_A))
+        .into_iter()
+        .filter(|r| !matches!(r, TaskResult::Trajectory(t) if t.utc_ns == ft(4)))
+        .collect();
+    results.extend(track(0, C, &frames, 5, |_| 0.1, |_| xywh(BOX_B)));
+    let r = evaluate(&truth, &results, &settings(5));
+    assert_eq!(r.results.identities_without_trajectory, 1);
+    assert_eq!(r.results.trajectories_without_identity, 0);
+    // Trial at 4: no points, every output wrong; trial at 9: its three points, all right.
+    assert_eq!(r.localization_errors, vec![1.0, 0.0]);
+    let second = r.trials.iter().filter(|s| s.epc == A).nth(1).unwrap();
+    assert_eq!((second.t_utc_ns, second.points), (ft(9), 3));
+}
+
+#[test]
+fn centre_choices_without_a_proposal_count_as_wrong_outputs() {
+    let truth = conveyor_like();
+    let frames: Vec<usize> = (0..10).collect();
+    // The task leaves out the points whose centre had no proposal: drop frame 2's point from
+    // every trajectory. The trial at 4 (points 1, 2, 3) keeps two: error 1 − 2/3.
+    let mut results: Vec<TaskResult> = track(0, A, &frames, 5, |_| 0.9, |_| xywh(BOX_A))
+        .into_iter()
+        .map(|r| match r {
+            TaskResult::Trajectory(mut t) => {
+                t.points.retain(|p| p.utc_ns != ft(2));
+                TaskResult::Trajectory(t)
+            }
+            other => other,
+        })
+        .collect();
+    results.extend(track(0, C, &frames, 5, |_| 0.1, |_| xywh(BOX_B)));
+    let r = evaluate(&truth, &results, &settings(5));
+    assert_eq!(r.localization_errors.len(), 2);
+    assert!((r.localization_errors[0] - 1.0 / 3.0).abs() < 1e-12);
+    assert_eq!(r.localization_errors[1], 0.0);
+    // Still one run: trials at 4 and 9.
+    assert_eq!(tag(&r, A).segments, 2);
 }

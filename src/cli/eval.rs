@@ -1,0 +1,172 @@
+//! `tagsight eval SESSION --out DIR [--config FILE] [--task NAME] [--method M]`: runs a
+//! configuration's RF-Focus task over a simulated session by replay and compares its results
+//! with the session's `truth.json` (thesis Sec. 3.5.4: ROC as Fig. 3.18, localisation error as
+//! Fig. 3.19; the measures are [`crate::eval`]'s).
+//!
+//! The configuration (default `config/demo.toml`, the simulated conveyor's hardware and
+//! calibration) names the focus task: the first one, or `--task NAME`. `--method` replaces its
+//! `params.method` (rf-focus | tagvision | tellme | rssi-diff). Only that task is run (the
+//! others would only cost time); the replay is lossless and unpaced
+//! ([`crate::daemon::collect::replay_results`]). There is no threshold to give: the ROC sweeps
+//! δ_ROI, and the report says which δ_ROI reaches its TPR at FPR ≤ 0.1.
+//!
+//! Writes `DIR/report.json`, `DIR/roc.png`, `DIR/error_cdf.png`; prints a one-line JSON summary
+//! on stdout. A configuration error exits 78, like every command.
+
+use std::io::Write;
+use std::path::PathBuf;
+
+use serde::Serialize;
+
+use super::CliError;
+use crate::config::{Config, TaskKind, TaskSpec};
+use crate::daemon::collect::replay_results;
+use crate::eval::files::{read_truth, write_outputs};
+use crate::eval::{evaluate, EvalSettings, SegmentCounts};
+use crate::fusion::focus::Method;
+
+/// The configuration `--config` defaults to.
+pub const DEFAULT_CONFIG: &str = "config/demo.toml";
+
+/// Arguments of `tagsight eval`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct EvalArgs {
+    /// The session directory; it must hold a `truth.json` (`tagsight simulate` writes one).
+    #[arg(value_name = "SESSION")]
+    pub session: PathBuf,
+    /// The daemon configuration whose focus task is evaluated.
+    #[arg(long, value_name = "FILE", default_value = DEFAULT_CONFIG)]
+    pub config: PathBuf,
+    /// The focus task to evaluate, by name (default: the first focus task).
+    #[arg(long, value_name = "NAME")]
+    pub task: Option<String>,
+    /// The matching score to run the task with, replacing its `params.method`.
+    #[arg(long, value_name = "METHOD", value_parser = parse_method)]
+    pub method: Option<Method>,
+    /// Where report.json, roc.png and error_cdf.png go (created if missing).
+    #[arg(long, value_name = "DIR")]
+    pub out: PathBuf,
+}
+
+fn parse_method(s: &str) -> Result<Method, String> {
+    s.parse::<Method>().map_err(|e| e.to_string())
+}
+
+/// The line printed on stdout.
+#[derive(Debug, Serialize)]
+struct Summary<'a> {
+    method: &'a str,
+    task: &'a str,
+    tpr_at_fpr_0_1: Option<f64>,
+    threshold_at_fpr_0_1: Option<f64>,
+    localization_error: Option<f64>,
+    auc: Option<f64>,
+    segments: SegmentCounts,
+    frames: usize,
+    undecided: usize,
+    missed_roi_tags: usize,
+    report: String,
+}
+
+/// Runs `tagsight eval`.
+///
+/// # Errors
+/// [`CliError::Config`] for a bad configuration (exit 78), [`CliError::Eval`] when there is no
+/// such focus task, the session has no truth, the replay fails or a file cannot be written.
+pub fn run(args: &EvalArgs) -> Result<(), CliError> {
+    let mut cfg = Config::load(&args.config)?;
+    let index = pick_task(&cfg, args.task.as_deref())
+        .map_err(|why| CliError::Eval(format!("{}: {why}", args.config.display())))?;
+    // Only the evaluated task runs; it keeps its id (the id its results carry).
+    let mut task = cfg.tasks.swap_remove(index);
+    let TaskSpec::Focus { params, .. } = &mut task.spec else {
+        return Err(CliError::Eval(
+            "internal: picked a task that is not focus".into(),
+        ));
+    };
+    if let Some(m) = args.method {
+        params.method = m;
+    }
+    let method = params.method;
+    let samples_n = params.samples_n as usize;
+    cfg.tasks = vec![task.clone()];
+    let truth = read_truth(&args.session).map_err(|e| CliError::Eval(e.to_string()))?;
+    tracing::info!(
+        session = %args.session.display(), task = %task.name, %method,
+        "replaying the session through the focus task"
+    );
+    let collected = replay_results(&args.session, &cfg)
+        .map_err(|e| CliError::Eval(format!("replaying {}: {e}", args.session.display())))?;
+    let settings = EvalSettings {
+        method: method.name().to_owned(),
+        task: Some(task.id),
+        samples_n,
+        epc_prefixes: task.epcs.iter().map(|p| p.as_str().to_owned()).collect(),
+        ..EvalSettings::default()
+    };
+    let mut report = evaluate(&truth, &collected.results, &settings);
+    report.config = serde_json::json!({
+        "file": args.config.display().to_string(),
+        "task": task.to_file(),
+    });
+    report.run = serde_json::json!({
+        "session": args.session.display().to_string(),
+        "reads_fed": collected.fed.reads,
+        "frames_fed": collected.fed.frames,
+        "late_reads": collected.late_reads,
+        "focus": collected.focus.iter().find(|(id, _)| *id == task.id).map(|(_, c)| c),
+    });
+    let out = write_outputs(&args.out, &report).map_err(|e| CliError::Eval(e.to_string()))?;
+    let summary = Summary {
+        method: &report.method,
+        task: &task.name,
+        tpr_at_fpr_0_1: report.tpr_at_fpr_0_1,
+        threshold_at_fpr_0_1: report.threshold_at_fpr_0_1,
+        localization_error: report.localization_error,
+        auc: report.auc,
+        segments: report.segments,
+        frames: report.frames,
+        undecided: report.undecided.len(),
+        missed_roi_tags: report.missed_roi_tags.len(),
+        report: out.report.display().to_string(),
+    };
+    let line =
+        serde_json::to_string(&summary).map_err(|e| CliError::Eval(format!("summary: {e}")))?;
+    let mut stdout = std::io::stdout().lock();
+    writeln!(stdout, "{line}").map_err(CliError::Output)?;
+    Ok(())
+}
+
+/// The index of the task to evaluate: `name`'s, which must be a focus task, or the first
+/// focus task.
+fn pick_task(cfg: &Config, name: Option<&str>) -> Result<usize, String> {
+    let focus: Vec<&str> = cfg
+        .tasks
+        .iter()
+        .filter(|t| t.kind() == TaskKind::Focus)
+        .map(|t| t.name.as_str())
+        .collect();
+    match name {
+        Some(n) => {
+            let (i, t) = cfg
+                .tasks
+                .iter()
+                .enumerate()
+                .find(|(_, t)| t.name == n)
+                .ok_or_else(|| format!("no task named {n:?} (focus tasks: {focus:?})"))?;
+            if t.kind() == TaskKind::Focus {
+                Ok(i)
+            } else {
+                Err(format!(
+                    "task {n:?} is a {} task; eval runs focus tasks ({focus:?})",
+                    t.kind().name()
+                ))
+            }
+        }
+        None => cfg
+            .tasks
+            .iter()
+            .position(|t| t.kind() == TaskKind::Focus)
+            .ok_or_else(|| "no focus task to evaluate".to_owned()),
+    }
+}
