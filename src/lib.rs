@@ -6,6 +6,8 @@
 //! - [`config`]: the daemon's TOML configuration, validated into typed settings with errors
 //!   that name the key, file, line and column.
 //! - [`daemon`]: the actor graph: sources, sync, tasks, publisher, counters.
+//! - [`eval`]: the RF-Focus evaluation against a simulated session's ground truth (ROC,
+//!   localisation error, plots; `tagsight eval`).
 //! - [`fusion`]: the thesis' estimators as plain functions (today [`fusion::focus`], RF-Focus).
 //! - [`model`]: value types shared by every stage: [`model::TagRead`], [`model::Epc`],
 //!   [`model::Frame`], [`model::Timestamp`].
@@ -22,12 +24,13 @@
 //! - [`vision`]: the OpenCV boundary: foreground (MOG2), Edge Boxes proposals, pixel -> world
 //!   on the belt plane, camera and belt calibration.
 //! - [`cli`]: the subcommands of the `tagsight` binary (`emulate`, `inventory`, `decode`,
-//!   `replay`, `simulate`, `record`, `subscribe`, `run`, `check-config`): their arguments and
+//!   `replay`, `simulate`, `record`, `subscribe`, `run`, `check-config`, `calibrate`, `eval`): their arguments and
 //!   implementations. `src/main.rs` only parses and dispatches.
 
 pub mod cli;
 pub mod config;
 pub mod daemon;
+pub mod eval;
 pub mod fusion;
 pub mod model;
 pub mod publish;
