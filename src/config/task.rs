@@ -196,9 +196,10 @@ pub struct FocusParams {
     /// samples, metres, > 0 and <= 10 (default 0.08: λ/4, the thesis' value).
     pub reach_bound_m: f64,
     /// `roi_m`: the region of interest on the belt plane, `[x_min, y_min, x_max, y_max]` in
-    /// the belt frame of the belt-plane calibration, metres: proposals whose centroid maps
-    /// outside it are dropped, so a tag matches only an object inside it (Sec. 3.4.5: "tags
-    /// read from outside the ROI"). Absent: the whole camera view is the region.
+    /// the belt frame of the belt-plane calibration, metres: a trajectory step whose object lies
+    /// outside it counts 0 in the trajectory score, so only tags on objects inside it pass
+    /// δ_ROI (Sec. 3.4.5: "tags read from outside the ROI"); objects are tracked across its
+    /// border. Absent: the whole camera view is the region.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub roi_m: Option<[f64; 4]>,
     /// `max_speed_mps`: when positive, the bound between two samples Δt apart is

@@ -166,6 +166,7 @@ pub fn tracker_params(p: &FocusParams) -> TrackerParams {
         roi_threshold: p.delta_roi,
         forget_after_ns: (p.forget_after_s * 1e9).min(i64::MAX as f64) as i64,
         max_tags: p.max_tags as usize,
+        roi_m: p.roi_m,
     }
 }
 
@@ -180,8 +181,6 @@ pub struct FocusTaskCounters {
     pub vision_errors: u64,
     /// Proposals whose centroid did not map onto the belt plane: dropped.
     pub unmappable_proposals: u64,
-    /// Proposals whose centroid maps outside `roi_m`: dropped.
-    pub outside_roi: u64,
     /// Proposals handed to the tracker.
     pub proposals: u64,
     /// The tracker's counters.
@@ -288,9 +287,6 @@ impl FocusTask {
                 centre,
                 self.params.object_height_m,
             ) {
-                Ok(p) if !in_region(self.params.roi_m, p.plane_m) => {
-                    self.counters.outside_roi += 1;
-                }
                 Ok(p) => out.push(Proposal {
                     bbox: result_box(&b.bbox),
                     world: p.plane_m.into(),
@@ -359,12 +355,6 @@ impl FocusTask {
             }));
         }
     }
-}
-
-/// Whether the belt-plane point `p` lies in `roi` (`[x_min, y_min, x_max, y_max]`; `None`:
-/// everywhere).
-fn in_region(roi: Option<[f64; 4]>, p: [f64; 3]) -> bool {
-    roi.is_none_or(|[x0, y0, x1, y1]| (x0..=x1).contains(&p[0]) && (y0..=y1).contains(&p[1]))
 }
 
 /// A vision box (corners, f64) as a result box (origin and size, f32).

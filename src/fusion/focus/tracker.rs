@@ -60,6 +60,12 @@ pub struct FocusParams {
     pub forget_after_ns: i64,
     /// Most tags tracked at once; beyond it the longest-unseen track is dropped (counted).
     pub max_tags: usize,
+    /// The region of interest on the belt plane, `[x_min, y_min, x_max, y_max]` in the world
+    /// frame, metres: a trajectory step whose chosen proposal lies outside it counts 0 in the
+    /// trajectory score, as a step without a proposal does in Eq. 3.41 (Sec. 3.4.5: a tag is
+    /// in the ROI when its trajectory is). `None`: everywhere. Tracking itself uses every
+    /// proposal, so an object crossing the border is followed across it.
+    pub roi_m: Option<[f64; 4]>,
 }
 
 impl Default for FocusParams {
@@ -71,6 +77,7 @@ impl Default for FocusParams {
             roi_threshold: 0.95,
             forget_after_ns: 2_000_000_000,
             max_tags: 1024,
+            roi_m: None,
         }
     }
 }
@@ -105,6 +112,13 @@ impl FocusParams {
                 "forget_after_ns = {}: must be positive",
                 self.forget_after_ns
             ));
+        }
+        if let Some([x0, y0, x1, y1]) = self.roi_m {
+            if ![x0, y0, x1, y1].iter().all(|v| v.is_finite()) || x0 >= x1 || y0 >= y1 {
+                p.push(format!(
+                    "roi_m = [{x0}, {y0}, {x1}, {y1}]: must be finite with min < max"
+                ));
+            }
         }
         if self.max_tags == 0 {
             p.push("max_tags: must be at least 1".into());
@@ -521,7 +535,8 @@ impl FocusTracker {
         }
         if self.method == Method::RfFocusCoherent {
             let samples: Vec<&StoredSample> = track.samples.iter().collect();
-            let (score, chain) = best_coherent_chain(&samples, reach_m, speed);
+            let (score, chain) =
+                best_coherent_chain(&samples, reach_m, speed, self.params.roi_m);
             let trajectory = samples
                 .iter()
                 .zip(&chain)
@@ -541,8 +556,18 @@ impl FocusTracker {
                 trajectory,
             });
         }
+        let roi = self.params.roi_m;
         let interior = track.samples.range(1..n - 1);
-        let centres: Vec<Option<CentreChoice>> = interior.clone().map(|s| s.centre).collect();
+        let centres: Vec<Option<CentreChoice>> = interior
+            .clone()
+            .map(|s| {
+                s.centre.filter(|c| {
+                    s.proposals
+                        .get(c.index)
+                        .is_some_and(|p| in_region(roi, &p.world))
+                })
+            })
+            .collect();
         let score = trajectory_score(&centres);
         let trajectory = interior
             .map(|s| TrajectoryStep {
@@ -582,6 +607,7 @@ fn best_coherent_chain(
     samples: &[&StoredSample],
     reach_m: f64,
     max_speed_mps: f64,
+    roi: Option<[f64; 4]>,
 ) -> (f64, Vec<Option<usize>>) {
     let n = samples.len();
     let mid = n / 2;
@@ -622,7 +648,9 @@ fn best_coherent_chain(
         steps.clear();
         steps.extend(samples.iter().zip(&chain).map(|(s, c)| CoherenceStep {
             sample: s.sample,
-            distances_m: c.and_then(|j| s.distances.get(j).copied()),
+            distances_m: c
+                .filter(|&j| s.proposals.get(j).is_some_and(|p| in_region(roi, &p.world)))
+                .and_then(|j| s.distances.get(j).copied()),
         }));
         let c = trajectory_coherence(&steps);
         if c > best.0 {
@@ -630,6 +658,11 @@ fn best_coherent_chain(
         }
     }
     best
+}
+
+/// Whether `p` lies in `roi` (`[x_min, y_min, x_max, y_max]`; `None`: everywhere).
+pub fn in_region(roi: Option<[f64; 4]>, p: &nalgebra::Point3<f64>) -> bool {
+    roi.is_none_or(|[x0, y0, x1, y1]| (x0..=x1).contains(&p.x) && (y0..=y1).contains(&p.y))
 }
 
 /// δ_P between two samples `dt_ns` apart: `max(δ_P, v·Δt)` (see [`FocusParams::max_speed_mps`]).
