@@ -542,10 +542,15 @@ impl FocusTracker {
                 .zip(&chain)
                 .take(n - 1)
                 .skip(1)
-                .map(|(s, c)| TrajectoryStep {
-                    t: s.t,
-                    proposal: c.and_then(|j| s.proposals.get(j).copied()),
-                    score: c.and_then(|j| s.scores.get(j).copied()).unwrap_or(0.0),
+                .map(|(s, c)| {
+                    // The object is the chain's; its box, the most object-like proposal
+                    // (proposals come best objectness first) centred on the same spot.
+                    let j = c.map(|j| most_objectlike_near(&s.proposals, j, reach_m / 2.0));
+                    TrajectoryStep {
+                        t: s.t,
+                        proposal: j.and_then(|j| s.proposals.get(j).copied()),
+                        score: j.and_then(|j| s.scores.get(j).copied()).unwrap_or(0.0),
+                    }
                 })
                 .collect();
             return Some(Decision {
@@ -658,6 +663,17 @@ fn best_coherent_chain(
         }
     }
     best
+}
+
+/// The first proposal (best objectness: the vision side orders them so) whose centroid lies
+/// within `radius_m` of proposal `j`'s; `j` itself when none comes before it.
+fn most_objectlike_near(proposals: &[Proposal], j: usize, radius_m: f64) -> usize {
+    let Some(at) = proposals.get(j) else { return j };
+    proposals
+        .iter()
+        .take(j)
+        .position(|p| (p.world - at.world).norm() <= radius_m)
+        .unwrap_or(j)
 }
 
 /// Whether `p` lies in `roi` (`[x_min, y_min, x_max, y_max]`; `None`: everywhere).
