@@ -1,0 +1,105 @@
+//! The accuracy floor of RF-Focus, end to end: a simulated conveyor session (the thesis' Sec.
+//! 3.5.4 setup: five tagged boxes through the ROI, ten false-positive tags outside it), the
+//! demo configuration's focus task run over it by replay through the daemon's graph, judged
+//! against the simulator's `truth.json` by `tagsight eval`. The floors are conservative, well
+//! below what the experiment runner measures (docs/RESULTS.md), so that they hold for any
+//! honest change and fail when the pipeline breaks (a wrong calibration, a sign error, proposals
+//! off the objects, the sync pairing the wrong reads). The headline numbers come from the
+//! runner, not from here.
+
+mod common;
+
+use std::path::{Path, PathBuf};
+
+use common::{assert_success, tagsight};
+use serde_json::Value;
+
+fn repo(rel: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join(rel)
+}
+
+fn eval(session: &Path, method: &str, out: &Path) -> Value {
+    let run = tagsight(&[
+        "eval",
+        session.to_str().unwrap(),
+        "--config",
+        repo("config/demo.toml").to_str().unwrap(),
+        "--method",
+        method,
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert_success(&run, "eval");
+    let text = std::fs::read_to_string(out.join("report.json")).unwrap();
+    serde_json::from_str(&text).unwrap()
+}
+
+fn number(report: &Value, key: &str) -> f64 {
+    report[key]
+        .as_f64()
+        .unwrap_or_else(|| panic!("{key} = {}", report[key]))
+}
+
+#[test]
+fn rf_focus_recognises_and_localises_the_boxes_on_a_simulated_conveyor() {
+    let tmp = tempfile::tempdir().unwrap();
+    let session = tmp.path().join("session");
+    // 15 s with the belt starting 0.75 m before the ROI centre (not 1.5 m): every box crosses
+    // the ROI within the session. Seed 7 is not one the experiment runner reports.
+    let out = tagsight(&[
+        "simulate",
+        "conveyor",
+        "--out",
+        session.to_str().unwrap(),
+        "--duration",
+        "15",
+        "--seed",
+        "7",
+        "--set",
+        "world.belt.origin_m=[-0.75, 0.0, 0.0]",
+    ]);
+    assert_success(&out, "simulate");
+
+    let ours = eval(&session, "rf-focus-coherent", &tmp.path().join("coherent"));
+    let thesis = eval(&session, "rf-focus", &tmp.path().join("rf-focus"));
+    let summary = |r: &Value| {
+        format!(
+            "TPR@0.1 {:.3}, AUC {:.3}, localisation error {:.3}, segments {}",
+            number(r, "tpr_at_fpr_0_1"),
+            number(r, "auc"),
+            number(r, "localization_error"),
+            r["segments"]
+        )
+    };
+    println!("rf-focus-coherent: {}", summary(&ours));
+    println!("rf-focus:          {}", summary(&thesis));
+
+    // Enough trials of both kinds for the rates to mean something.
+    for r in [&ours, &thesis] {
+        assert!(r["segments"]["positive"].as_u64().unwrap() >= 10, "{}", summary(r));
+        assert!(r["segments"]["negative"].as_u64().unwrap() >= 50, "{}", summary(r));
+        let missed = r["missed_roi_tags"].as_array().map_or(0, Vec::len);
+        assert_eq!(missed, 0, "{}: {}", summary(r), r["missed_roi_tags"]);
+    }
+    // Measured when written (2026-12-14): TPR 0.78, AUC 0.87, error 0.26 (ours); AUC 0.76,
+    // error 0.43 (the thesis' score). Chance is AUC 0.5, TPR 0.1 at FPR 0.1.
+    assert!(number(&ours, "tpr_at_fpr_0_1") >= 0.5, "{}", summary(&ours));
+    assert!(number(&ours, "auc") >= 0.78, "{}", summary(&ours));
+    assert!(
+        number(&ours, "localization_error") <= 0.4,
+        "{}",
+        summary(&ours)
+    );
+    assert!(number(&thesis, "auc") >= 0.65, "{}", summary(&thesis));
+    assert!(
+        number(&thesis, "localization_error") <= 0.6,
+        "{}",
+        summary(&thesis)
+    );
+    assert!(
+        number(&ours, "auc") > number(&thesis, "auc"),
+        "ours {} vs the thesis' {}",
+        summary(&ours),
+        summary(&thesis)
+    );
+}
