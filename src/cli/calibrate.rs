@@ -120,7 +120,7 @@ pub fn run(args: &CalibrateArgs) -> Result<(), CliError> {
         CalibrateTarget::Camera(a) => camera(a)?,
         CalibrateTarget::Belt(a) => belt(a)?,
         CalibrateTarget::Antennas(a) => super::calibrate_rf::antennas(a)?,
-        CalibrateTarget::PhaseOffsets(a) => super::calibrate_rf::phase_offsets_known(a)?,
+        CalibrateTarget::PhaseOffsets(a) => super::calibrate_rf::phase_offsets(a)?,
     };
     println!("{summary}");
     Ok(())

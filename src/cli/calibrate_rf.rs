@@ -7,6 +7,9 @@
 //! - `calibrate phase-offsets SESSION... --known-distances FILE [--antennas FILE] --out FILE`:
 //!   the hardware phase offset φ_h*(A, f) per antenna and channel (thesis Eq. 3.34–3.35) from
 //!   sessions with tags at known places ([`crate::fusion::focus::calibration::known_placements`]).
+//! - `calibrate phase-offsets SESSION... --reflector PLAN --out FILE`: the thesis' reflector
+//!   method (Eq. 3.16–3.33, then Eq. 3.34–3.35) from a reflector-free reference session and one
+//!   session per reflector position ([`crate::fusion::focus::calibration::reflector_plan`]).
 //!
 //! Sessions are read with the replay source ([`crate::source::replay::Session`]); the table is
 //! written in [`PhaseOffsetTable`]'s format with a comment header saying how it was made, and a
@@ -19,11 +22,14 @@ use std::path::{Path, PathBuf};
 use serde_json::json;
 
 use crate::fusion::focus::calibration::measurements::{self, LocatePortError, MeasurementFile};
+use crate::fusion::focus::calibration::reflector_plan::{PlanError, PlanSkips, ReflectorPlan};
 use crate::fusion::focus::calibration::{
-    hardware_offsets_from_known_distances, AntennaFile, AntennaFileError, CalibrationError,
-    InputFileError, KnownDistancesFile, OffsetCalibration, PlacementError, PlacementSkips,
+    calibrate_with_reflector, hardware_offsets_from_known_distances, AntennaFile, AntennaFileError,
+    CalibrationError, InputFileError, KnownDistancesFile, OffsetCalibration, PlacementError,
+    PlacementSkips,
 };
 use crate::fusion::focus::offsets::{OffsetTableError, PhaseOffsetTable};
+use crate::model::TagRead;
 use crate::source::replay::{ReplayError, Session};
 
 /// Why an RF calibration failed; each message names the file, session or port.
@@ -49,6 +55,17 @@ pub enum RfCalibrateError {
     /// Reads and placements do not fit together.
     #[error(transparent)]
     Placement(#[from] PlacementError),
+    /// The reflector method failed for one antenna.
+    #[error("reflector method, antenna port {antenna}: {source}")]
+    Reflector {
+        /// The port.
+        antenna: u16,
+        /// Why.
+        source: CalibrationError,
+    },
+    /// Reads and the reflector plan do not fit together.
+    #[error(transparent)]
+    Plan(#[from] PlanError),
     /// The estimation itself failed (no samples, inconsistent frequencies...).
     #[error("phase-offset calibration: {0}")]
     Calibration(#[from] CalibrationError),
@@ -114,8 +131,17 @@ pub struct PhaseOffsetsArgs {
     pub sessions: Vec<PathBuf>,
     /// The simple route (Eq. 3.34–3.35): a file saying where each tag was (positions or
     /// per-antenna distances, per session and time window).
+    #[arg(
+        long,
+        value_name = "FILE",
+        conflicts_with = "reflector",
+        required_unless_present = "reflector"
+    )]
+    pub known_distances: Option<PathBuf>,
+    /// The thesis' reflector method (Eq. 3.16–3.35): a plan naming the reference session, the
+    /// session of each reflector position, the steps, the tags and tag pairs.
     #[arg(long, value_name = "FILE")]
-    pub known_distances: PathBuf,
+    pub reflector: Option<PathBuf>,
     /// The antenna positions (`antennas.toml`, from `calibrate antennas`), needed when the
     /// placements give tag positions.
     #[arg(long, value_name = "FILE")]
@@ -143,13 +169,137 @@ fn open_session(dir: &Path) -> Result<Session, RfCalibrateError> {
     })
 }
 
-/// `calibrate phase-offsets --known-distances`: reads every session, matches its reads to the
-/// placements, fits Eq. 3.34 per (antenna, channel), writes the table and returns the summary.
+/// `calibrate phase-offsets`: `--known-distances` or `--reflector`.
 ///
 /// # Errors
 /// [`RfCalibrateError`] naming the file, session or what is missing.
-pub fn phase_offsets_known(a: &PhaseOffsetsArgs) -> Result<serde_json::Value, RfCalibrateError> {
-    let file = KnownDistancesFile::load(&a.known_distances)?;
+pub fn phase_offsets(a: &PhaseOffsetsArgs) -> Result<serde_json::Value, RfCalibrateError> {
+    match (&a.known_distances, &a.reflector) {
+        (Some(k), _) => phase_offsets_known(a, k),
+        (None, Some(r)) => phase_offsets_reflector(a, r),
+        (None, None) => Err(RfCalibrateError::Input(InputFileError::invalid(
+            Path::new("(command line)"),
+            vec!["give --known-distances FILE or --reflector FILE".into()],
+        ))),
+    }
+}
+
+/// The command line that made a table, for its header (paths as given).
+fn command_line(a: &PhaseOffsetsArgs) -> String {
+    let mut command = String::from("tagsight calibrate phase-offsets");
+    for s in &a.sessions {
+        let _ = write!(command, " {}", s.display());
+    }
+    if let Some(k) = &a.known_distances {
+        let _ = write!(command, " --known-distances {}", k.display());
+    }
+    if let Some(r) = &a.reflector {
+        let _ = write!(command, " --reflector {}", r.display());
+    }
+    if let Some(p) = &a.antennas {
+        let _ = write!(command, " --antennas {}", p.display());
+    }
+    let _ = write!(command, " --out {}", a.out.display());
+    command
+}
+
+/// One line describing a session for the table's header.
+fn describe(name: &str, session: &Session, used: Option<usize>) -> String {
+    let m = session.manifest();
+    let scene = m
+        .scene
+        .as_deref()
+        .map_or(String::new(), |s| format!("scene {s}, "));
+    let seed = m.seed.map_or(String::new(), |s| format!("seed {s}, "));
+    let used = used.map_or(String::new(), |u| format!(", {u} used"));
+    format!(
+        "{name} ({scene}{seed}{} reads{used})",
+        session.reads().len()
+    )
+}
+
+/// `--reflector`: the reads of every session sorted by the plan into one
+/// [`ReflectorSession`](crate::fusion::focus::calibration::ReflectorSession) per antenna,
+/// [`calibrate_with_reflector`] on each, the tables merged.
+fn phase_offsets_reflector(
+    a: &PhaseOffsetsArgs,
+    plan_path: &Path,
+) -> Result<serde_json::Value, RfCalibrateError> {
+    let plan = ReflectorPlan::load(plan_path)?;
+    let mut opened = Vec::new();
+    for dir in &a.sessions {
+        opened.push((session_name(dir), open_session(dir)?));
+    }
+    let reads: Vec<(String, Vec<TagRead>)> = opened
+        .iter()
+        .map(|(n, s)| (n.clone(), s.reads().iter().map(|r| r.read).collect()))
+        .collect();
+    let given: Vec<(String, &[TagRead])> = reads
+        .iter()
+        .map(|(n, r)| (n.clone(), r.as_slice()))
+        .collect();
+    let mut skips = PlanSkips::default();
+    let per_antenna = plan.sessions_per_antenna(&given, &mut skips)?;
+    let mut table = PhaseOffsetTable::new();
+    let mut fits = Vec::new();
+    let mut antennas = Vec::new();
+    for session in &per_antenna {
+        let cal =
+            calibrate_with_reflector(session).map_err(|source| RfCalibrateError::Reflector {
+                antenna: session.antenna,
+                source,
+            })?;
+        for f in &cal.offsets.fits {
+            table.insert(f.entry)?;
+        }
+        fits.extend(cal.offsets.fits.iter().copied());
+        antennas.push(json!({
+            "antenna": session.antenna,
+            "reads": session.reads.len(),
+            "distances": cal.distances.iter().map(|d| json!({
+                "epc": plan.tags.get(d.tag),
+                "distance_m": d.distance_m,
+                "spread_m": d.spread_m,
+                "estimates": d.estimates,
+                "conditioning": d.conditioning,
+            })).collect::<Vec<_>>(),
+            "skipped": {
+                "series": cal.skipped.series,
+                "inconsistent_series": cal.skipped.inconsistent_series,
+                "pairs": cal.skipped.pairs,
+            },
+        }));
+    }
+    let cal = OffsetCalibration { table, fits };
+    let described: Vec<String> = opened.iter().map(|(n, s)| describe(n, s, None)).collect();
+    let header = table_header(
+        "the reflector method (thesis Eq. 3.16-3.33, then Eq. 3.34-3.35)",
+        &command_line(a),
+        &described,
+        &a.note,
+    );
+    write_table(&a.out, &header, &cal.table)?;
+    Ok(json!({
+        "calibration": "phase-offsets",
+        "method": "reflector",
+        "out": a.out,
+        "sessions": opened.iter().map(|(n, s)| json!({
+            "dir": s.dir(), "name": n, "reads": s.reads().len(),
+        })).collect::<Vec<_>>(),
+        "skipped": skips,
+        "antennas": antennas,
+        "ports": port_summary(&cal),
+        "entries": entries_json(&cal),
+    }))
+}
+
+/// `--known-distances`: reads every session, matches its reads to the placements, fits
+/// Eq. 3.34 per (antenna, channel), writes the table and returns the summary.
+fn phase_offsets_known(
+    a: &PhaseOffsetsArgs,
+    placements: &Path,
+) -> Result<serde_json::Value, RfCalibrateError> {
+    let file = KnownDistancesFile::load(placements)?;
     let antennas = a.antennas.as_deref().map(AntennaFile::load).transpose()?;
     let mut samples = Vec::new();
     let mut skips = PlacementSkips::default();
@@ -172,33 +322,12 @@ pub fn phase_offsets_known(a: &PhaseOffsetsArgs) -> Result<serde_json::Value, Rf
             "reads": reads.len(),
             "samples": used,
         }));
-        let scene = m
-            .scene
-            .as_deref()
-            .map_or(String::new(), |s| format!("scene {s}, "));
-        let seed = m.seed.map_or(String::new(), |s| format!("seed {s}, "));
-        described.push(format!(
-            "{name} ({scene}{seed}{} reads, {used} used)",
-            reads.len()
-        ));
+        described.push(describe(&name, &session, Some(used)));
     }
     let cal = hardware_offsets_from_known_distances(&samples)?;
-    let mut command = String::from("tagsight calibrate phase-offsets");
-    for s in &a.sessions {
-        let _ = write!(command, " {}", s.display());
-    }
-    let _ = write!(
-        command,
-        " --known-distances {}",
-        a.known_distances.display()
-    );
-    if let Some(p) = &a.antennas {
-        let _ = write!(command, " --antennas {}", p.display());
-    }
-    let _ = write!(command, " --out {}", a.out.display());
     let header = table_header(
         "known distances (thesis Eq. 3.34-3.35)",
-        &command,
+        &command_line(a),
         &described,
         &a.note,
     );

@@ -1,8 +1,8 @@
 //! Reading the calibration tools' input files (tape measurements, known tag placements, the
 //! reflector plan): size-capped, UTF-8, TOML parsed into a schema with unknown keys refused,
 //! then checked, every problem named with the file. No thesis equation lives here; the files
-//! feed Eq. 3.36 (tape measurements), Eq. 3.34–3.35 ([`super::known_placements`]) and
-//! Eq. 3.16–3.35 (the reflector plan).
+//! feed Eq. 3.36 ([`super::measurements`]), Eq. 3.34–3.35 ([`super::known_placements`]) and
+//! Eq. 3.16–3.35 ([`super::reflector_plan`]).
 
 use std::path::{Path, PathBuf};
 

@@ -12,6 +12,7 @@ pub mod known_distance;
 pub mod known_placements;
 pub mod measurements;
 pub mod reflector;
+pub mod reflector_plan;
 
 pub use antenna_file::{AntennaEntry, AntennaFile, AntennaFileError};
 pub use antenna_position::{locate_antenna, AntennaFit, LocateError};
