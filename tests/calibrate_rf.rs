@@ -431,7 +431,7 @@ fn noise_free_reflector_error(mu: f64, isotropic: bool) -> f64 {
                     .map(|k| Reflector {
                         position: Point3::new(0.0, 0.0, reflector_z(k)),
                         mu,
-                        phi: 3.14159,
+                        phi: PI,
                     })
                     .into_iter()
                     .collect();
@@ -501,7 +501,7 @@ fn the_reflector_method_is_exact_on_the_thesis_first_order_model() {
                     let w = Point3::new(0.0, 0.0, reflector_z(x));
                     let d1 = (a - w).norm() + (w - t).norm();
                     h *= Complex64::new(1.0, 0.0)
-                        + Complex64::from_polar(2.0 * 0.8 * d0 / d1, k * (d1 - d0) + 3.14159);
+                        + Complex64::from_polar(2.0 * 0.8 * d0 / d1, k * (d1 - d0) + PI);
                 }
                 reads.push(ReflectorRead {
                     tag: i,
