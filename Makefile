@@ -74,13 +74,18 @@ demo: deps
 	fi; \
 	$$bin subscribe reads --prefix tagsight-demo/ --count 10 --timeout 60 > $$out/reads.jsonl & r=$$!; \
 	$$bin subscribe status --prefix tagsight-demo/ --count 5 --timeout 60 > $$out/status.jsonl & s=$$!; \
-	trap 'kill $$r $$s 2>/dev/null || true' EXIT; \
+	$$bin subscribe identities --prefix tagsight-demo/ --count 2000 --timeout 60 > $$out/identities.jsonl & i=$$!; \
+	trap 'kill $$r $$s $$i 2>/dev/null || true' EXIT; \
 	sleep 0.5; \
 	echo "== the daemon (config/demo.toml) on the session at 2x real time; what it did:"; \
 	$$bin replay $$out/conveyor --config config/demo.toml --speed 2; \
-	wait $$r $$s || true; \
+	wait $$r $$s || true; kill $$i 2>/dev/null || true; \
 	echo "== the first 10 reads a subscriber of tagsight-demo/reads received:"; cat $$out/reads.jsonl; \
-	echo "== the last status a subscriber of tagsight-demo/status received:"; tail -n 1 $$out/status.jsonl
+	echo "== the last status a subscriber of tagsight-demo/status received:"; tail -n 1 $$out/status.jsonl; \
+	echo "== RF-Focus identities a subscriber of tagsight-demo/identities received (first 5 in the ROI):"; \
+	grep '"in_roi":true' $$out/identities.jsonl | head -n 5 || true; \
+	echo "== the focus task judged against the simulator's truth.json (tagsight eval; plots in $$out/eval):"; \
+	$$bin eval $$out/conveyor --config config/demo.toml --out $$out/eval
 
 # The calibration session is written here (a fixed path, so the table's header is reproducible).
 PHASE_CAL_DIR ?= /tmp/tagsight-phase-calibration
