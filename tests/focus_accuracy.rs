@@ -76,8 +76,16 @@ fn rf_focus_recognises_and_localises_the_boxes_on_a_simulated_conveyor() {
 
     // Enough trials of both kinds for the rates to mean something.
     for r in [&ours, &thesis] {
-        assert!(r["segments"]["positive"].as_u64().unwrap() >= 10, "{}", summary(r));
-        assert!(r["segments"]["negative"].as_u64().unwrap() >= 50, "{}", summary(r));
+        assert!(
+            r["segments"]["positive"].as_u64().unwrap() >= 10,
+            "{}",
+            summary(r)
+        );
+        assert!(
+            r["segments"]["negative"].as_u64().unwrap() >= 50,
+            "{}",
+            summary(r)
+        );
         let missed = r["missed_roi_tags"].as_array().map_or(0, Vec::len);
         assert_eq!(missed, 0, "{}: {}", summary(r), r["missed_roi_tags"]);
     }

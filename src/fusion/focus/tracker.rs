@@ -535,8 +535,7 @@ impl FocusTracker {
         }
         if self.method == Method::RfFocusCoherent {
             let samples: Vec<&StoredSample> = track.samples.iter().collect();
-            let (score, chain) =
-                best_coherent_chain(&samples, reach_m, speed, self.params.roi_m);
+            let (score, chain) = best_coherent_chain(&samples, reach_m, speed, self.params.roi_m);
             let trajectory = samples
                 .iter()
                 .zip(&chain)
@@ -630,32 +629,37 @@ fn best_coherent_chain(
         let forward: Vec<usize> = (mid + 1..n).collect();
         let backward: Vec<usize> = (0..mid).rev().collect();
         for order in [forward, backward] {
-            let (mut at, mut at_t) = (start.world, centre.t);
+            let (mut at, mut at_t) = (*start, centre.t);
             for l in order {
                 let Some(s) = samples.get(l) else { continue };
                 let bound = reach_bound(reach_m, max_speed_mps, (s.t - at_t).abs());
-                let nearest = s
+                // The same object in the next frame: within the reach bound, and the box that
+                // overlaps the last one most (a nearer but smaller box is another part of it).
+                let next = s
                     .proposals
                     .iter()
                     .enumerate()
-                    .map(|(j, p)| (j, p, (p.world - at).norm()))
-                    .filter(|(_, _, d)| *d <= bound)
-                    .min_by(|a, b| a.2.total_cmp(&b.2));
-                if let Some((j, p, _)) = nearest {
+                    .filter(|(_, p)| (p.world - at.world).norm() <= bound)
+                    .map(|(j, p)| (j, p, box_iou(&p.bbox, &at.bbox)))
+                    .filter(|(_, _, iou)| *iou >= MIN_LINK_IOU)
+                    .max_by(|a, b| a.2.total_cmp(&b.2));
+                if let Some((j, p, _)) = next {
                     if let Some(c) = chain.get_mut(l) {
                         *c = Some(j);
                     }
-                    at = p.world;
+                    at = *p;
                     at_t = s.t;
                 }
             }
         }
         steps.clear();
-        steps.extend(samples.iter().zip(&chain).map(|(s, c)| CoherenceStep {
-            sample: s.sample,
-            distances_m: c
-                .filter(|&j| s.proposals.get(j).is_some_and(|p| in_region(roi, &p.world)))
-                .and_then(|j| s.distances.get(j).copied()),
+        steps.extend(samples.iter().zip(&chain).map(|(s, c)| {
+            CoherenceStep {
+                sample: s.sample,
+                distances_m: c
+                    .filter(|&j| s.proposals.get(j).is_some_and(|p| in_region(roi, &p.world)))
+                    .and_then(|j| s.distances.get(j).copied()),
+            }
         }));
         let c = trajectory_coherence(&steps);
         if c > best.0 {
@@ -674,6 +678,28 @@ fn most_objectlike_near(proposals: &[Proposal], j: usize, radius_m: f64) -> usiz
         .take(j)
         .position(|p| (p.world - at.world).norm() <= radius_m)
         .unwrap_or(j)
+}
+
+/// Least overlap of two boxes for `rf-focus-coherent`'s chain to take them for one object in
+/// successive frames (assumed: half of what a detection counts as a hit, IoU 0.5).
+const MIN_LINK_IOU: f64 = 0.25;
+
+/// Intersection over union of two boxes (origin + size), 0 when either is empty.
+fn box_iou(a: &crate::results::PixelBox, b: &crate::results::PixelBox) -> f64 {
+    let (ax1, ay1) = (f64::from(a.x + a.w), f64::from(a.y + a.h));
+    let (bx1, by1) = (f64::from(b.x + b.w), f64::from(b.y + b.h));
+    let iw = ax1.min(bx1) - f64::from(a.x.max(b.x));
+    let ih = ay1.min(by1) - f64::from(a.y.max(b.y));
+    if iw <= 0.0 || ih <= 0.0 {
+        return 0.0;
+    }
+    let inter = iw * ih;
+    let union = f64::from(a.w * a.h) + f64::from(b.w * b.h) - inter;
+    if union > 0.0 {
+        inter / union
+    } else {
+        0.0
+    }
 }
 
 /// Whether `p` lies in `roi` (`[x_min, y_min, x_max, y_max]`; `None`: everywhere).
