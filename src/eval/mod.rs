@@ -15,6 +15,7 @@
 //! headline numbers cannot hide them.
 
 pub mod decisions;
+pub mod experiment;
 pub mod files;
 pub mod localization;
 pub mod plot;

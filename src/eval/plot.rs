@@ -111,13 +111,21 @@ fn draw_err(path: &Path) -> impl Fn(String) -> PlotError + '_ {
 /// # Errors
 /// [`PlotError`]: no font, or drawing/writing failed.
 pub fn roc_png(path: &Path, curves: &[(&str, &Roc)]) -> Result<(), PlotError> {
+    roc_png_titled(path, "ROI tag recognition (ROC)", curves)
+}
+
+/// As [`roc_png`], with the chart's caption `title` (the experiment's Fig. 3.21 and 3.22).
+///
+/// # Errors
+/// [`PlotError`]: no font, or drawing/writing failed.
+pub fn roc_png_titled(path: &Path, title: &str, curves: &[(&str, &Roc)]) -> Result<(), PlotError> {
     ensure_font()?;
     let e = draw_err(path);
     let s = |x: &dyn std::fmt::Display| x.to_string();
     let root = BitMapBackend::new(path, SIZE).into_drawing_area();
     root.fill(&WHITE).map_err(|x| e(s(&x)))?;
     let mut chart = ChartBuilder::on(&root)
-        .caption("ROI tag recognition (ROC)", (FAMILY, 24))
+        .caption(title, (FAMILY, 24))
         .margin(20)
         .x_label_area_size(50)
         .y_label_area_size(60)
@@ -234,6 +242,160 @@ pub fn error_cdf_png(path: &Path, series: &[(&str, &[f64])]) -> Result<(), PlotE
     root.present().map_err(|x| e(s(&x)))
 }
 
+/// One point of a [`MetricSeries`]: the value at `x` and, when known, the range it spans
+/// (drawn as an error bar: the experiment's min-max across seeds).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MetricPoint {
+    /// The setting (ROI tags, N, ...).
+    pub x: f64,
+    /// The value.
+    pub y: f64,
+    /// Its range, if any.
+    pub range: Option<(f64, f64)>,
+}
+
+/// A labelled line of [`MetricPoint`]s.
+#[derive(Debug, Clone, PartialEq)]
+pub struct MetricSeries {
+    /// Legend label.
+    pub label: String,
+    /// Points, x increasing.
+    pub points: Vec<MetricPoint>,
+}
+
+/// One chart of [`metric_panels_png`]: its y axis and its lines.
+#[derive(Debug, Clone, PartialEq)]
+pub struct MetricPanel {
+    /// The y axis' description.
+    pub y_desc: String,
+    /// Upper end of the y axis (the lower is 0).
+    pub y_max: f64,
+    /// The lines.
+    pub series: Vec<MetricSeries>,
+}
+
+/// Writes `panels` side by side to `path` (PNG): per panel, a value against a setting (the
+/// experiment's Fig. 3.20: TPR and localisation error against the number of ROI tags), each
+/// series a line with markers and its range as a vertical bar. `x_ticks` are the settings.
+///
+/// # Errors
+/// [`PlotError`]: no font, or drawing/writing failed.
+pub fn metric_panels_png(
+    path: &Path,
+    title: &str,
+    x_desc: &str,
+    x_ticks: &[f64],
+    panels: &[MetricPanel],
+) -> Result<(), PlotError> {
+    ensure_font()?;
+    let e = draw_err(path);
+    let s = |x: &dyn std::fmt::Display| x.to_string();
+    let width = 520 * u32::try_from(panels.len().max(1)).unwrap_or(1);
+    let root = BitMapBackend::new(path, (width, 480)).into_drawing_area();
+    root.fill(&WHITE).map_err(|x| e(s(&x)))?;
+    let root = root.titled(title, (FAMILY, 24)).map_err(|x| e(s(&x)))?;
+    let areas = root.split_evenly((1, panels.len().max(1)));
+    // The settings are categories (5, 10, 20 tags): evenly spaced, labelled by value.
+    let n = x_ticks.len().max(1);
+    let (lo, hi) = (-0.5, n as f64 - 0.5);
+    let position = |x: f64| {
+        x_ticks
+            .iter()
+            .enumerate()
+            .min_by(|a, b| (a.1 - x).abs().total_cmp(&(b.1 - x).abs()))
+            .map_or(0.0, |(i, _)| i as f64)
+    };
+    let tick_fmt = |v: &f64| {
+        let i = v.round();
+        if (v - i).abs() < 1e-6 && i >= 0.0 {
+            x_ticks
+                .get(i as usize)
+                .map(|t| format!("{t}"))
+                .unwrap_or_default()
+        } else {
+            String::new()
+        }
+    };
+    for (area, panel) in areas.iter().zip(panels) {
+        let y_max = if panel.y_max > 0.0 { panel.y_max } else { 1.0 };
+        let mut chart = ChartBuilder::on(area)
+            .margin(20)
+            .x_label_area_size(50)
+            .y_label_area_size(60)
+            .build_cartesian_2d(lo..hi, 0f64..y_max)
+            .map_err(|x| e(s(&x)))?;
+        chart
+            .configure_mesh()
+            .disable_x_mesh()
+            .x_desc(x_desc)
+            .y_desc(panel.y_desc.as_str())
+            .x_labels(n)
+            .x_label_formatter(&tick_fmt)
+            .label_style((FAMILY, 16))
+            .axis_desc_style((FAMILY, 18))
+            .light_line_style(RGBColor(238, 238, 238))
+            .draw()
+            .map_err(|x| e(s(&x)))?;
+        for (i, series) in panel.series.iter().enumerate() {
+            let c = colour(i);
+            let pts: Vec<(f64, f64)> = series.points.iter().map(|p| (position(p.x), p.y)).collect();
+            chart
+                .draw_series(LineSeries::new(pts.clone(), c.stroke_width(2)))
+                .map_err(|x| e(s(&x)))?
+                .label(series.label.as_str())
+                .legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 24, y)], c.stroke_width(2))
+                });
+            chart
+                .draw_series(pts.iter().map(|&p| Circle::new(p, 4, c.filled())))
+                .map_err(|x| e(s(&x)))?;
+            chart
+                .draw_series(series.points.iter().filter_map(|p| {
+                    let x = position(p.x);
+                    p.range
+                        .map(|(a, b)| PathElement::new(vec![(x, a), (x, b)], c.stroke_width(1)))
+                }))
+                .map_err(|x| e(s(&x)))?;
+        }
+        chart
+            .configure_series_labels()
+            .position(SeriesLabelPosition::UpperRight)
+            .label_font((FAMILY, 16))
+            .background_style(WHITE.mix(0.85))
+            .border_style(BLACK)
+            .draw()
+            .map_err(|x| e(s(&x)))?;
+    }
+    root.present().map_err(|x| e(s(&x)))
+}
+
+/// Re-encodes the PNG at `path` with zlib's best compression (OpenCV `imwrite`, level 9): the
+/// bitmap backend writes fast, loosely compressed files (about 4 times larger), which matters
+/// for figures kept in the repository. Pixels are unchanged (8-bit colour, lossless).
+///
+/// # Errors
+/// [`PlotError::Draw`] naming the file when it cannot be read back or written.
+pub fn compact_png(path: &Path) -> Result<(), PlotError> {
+    use opencv::core::{Mat, Vector};
+    use opencv::imgcodecs;
+    use opencv::prelude::*;
+    let e = draw_err(path);
+    let name = path
+        .to_str()
+        .ok_or_else(|| e("the path is not UTF-8".into()))?;
+    let img: Mat =
+        imgcodecs::imread(name, imgcodecs::IMREAD_COLOR).map_err(|x| e(x.to_string()))?;
+    if img.empty() {
+        return Err(e("cannot be read back as an image".into()));
+    }
+    let params = Vector::<i32>::from_slice(&[imgcodecs::IMWRITE_PNG_COMPRESSION, 9]);
+    match imgcodecs::imwrite(name, &img, &params) {
+        Ok(true) => Ok(()),
+        Ok(false) => Err(e("OpenCV did not write it".into())),
+        Err(x) => Err(e(x.to_string())),
+    }
+}
+
 /// The polyline of an empirical CDF given as `(x, F(x))` steps: flat at 0 from x = 0, a
 /// vertical rise at each step, flat to x = 1 after the last.
 fn step_path(steps: &[(f64, f64)]) -> Vec<(f64, f64)> {
@@ -330,6 +492,68 @@ mod tests {
                 p.display()
             );
         }
+    }
+
+    #[test]
+    fn metric_panels_are_drawn_and_compaction_keeps_the_pixels() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("panels.png");
+        let line = |label: &str, ys: [f64; 3]| MetricSeries {
+            label: label.into(),
+            points: [5.0, 10.0, 20.0]
+                .iter()
+                .zip(ys)
+                .map(|(&x, y)| MetricPoint {
+                    x,
+                    y,
+                    range: Some((y - 0.1, y + 0.1)),
+                })
+                .collect(),
+        };
+        let panel = |d: &str| MetricPanel {
+            y_desc: d.into(),
+            y_max: 1.0,
+            series: vec![line("a", [0.9, 0.6, 0.3]), line("b", [0.2, 0.4, 0.6])],
+        };
+        metric_panels_png(
+            &path,
+            "t",
+            "tags",
+            &[5.0, 10.0, 20.0],
+            &[panel("tpr"), panel("err")],
+        )
+        .unwrap();
+        use opencv::prelude::*;
+        let read = |p: &Path| {
+            opencv::imgcodecs::imread(p.to_str().unwrap(), opencv::imgcodecs::IMREAD_COLOR).unwrap()
+        };
+        let before = read(&path);
+        assert_eq!((before.cols(), before.rows()), (1040, 480));
+        let size_before = std::fs::metadata(&path).unwrap().len();
+        compact_png(&path).unwrap();
+        let after = read(&path);
+        let size_after = std::fs::metadata(&path).unwrap().len();
+        assert!(size_after <= size_before, "{size_after} > {size_before}");
+        let mut diff = opencv::core::Mat::default();
+        opencv::core::absdiff(&before, &after, &mut diff).unwrap();
+        let grey = diff.reshape(1, 0).unwrap();
+        assert_eq!(
+            opencv::core::count_non_zero(&grey).unwrap(),
+            0,
+            "pixels changed"
+        );
+        // Both lines' colours drew something (blue and red of the palette).
+        let mut blue = 0;
+        for y in 0..after.rows() {
+            for x in 0..after.cols() {
+                let p = after.at_2d::<opencv::core::Vec3b>(y, x).unwrap();
+                if p[0] > 150 && p[2] < 60 {
+                    blue += 1;
+                }
+            }
+        }
+        assert!(blue > 200, "only {blue} blue pixels");
+        assert!(compact_png(&dir.path().join("missing.png")).is_err());
     }
 
     #[test]
