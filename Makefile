@@ -10,6 +10,9 @@
 #             tmpfiles files and the example configuration (PREFIX, DESTDIR, SYSCONFDIR aware;
 #             an existing /etc/tagsight/tagsight.toml is never overwritten)
 # make uninstall  remove what install put in place, except the configuration
+# make experiments  release build, then `tagsight experiment focus` (thesis Fig. 3.18-3.22, 5 seeds
+#             of 30 s): sessions and files under $(TARGET_DIR)/experiments, the tables into
+#             docs/RESULTS.md, the figures into docs/results/
 # make phase-offsets  regenerate config/calibration/phase_offsets.toml with the tool itself:
 #             simulate the phase-calibration scene (the conveyor's reader), then
 #             `tagsight calibrate phase-offsets --known-distances` on that session
@@ -41,7 +44,7 @@ TARGET_DIR ?= $(or $(CARGO_TARGET_DIR),target)
 # The binary install-files copies (install builds it first).
 INSTALL_BIN ?= $(TARGET_DIR)/release/tagsight
 
-.PHONY: deps demo test bench fuzz clean release install install-files uninstall phase-offsets
+.PHONY: deps demo test bench fuzz clean release install install-files uninstall phase-offsets experiments
 
 deps:
 	@missing=""; \
@@ -147,3 +150,12 @@ uninstall:
 
 clean:
 	$(CARGO) clean
+
+# The RF-Focus experiments (docs/RESULTS.md). The binary is copied first: other builds may
+# replace $(TARGET_DIR)/release/tagsight while the run goes on.
+EXPERIMENTS_OUT ?= $(TARGET_DIR)/experiments
+experiments: deps
+	$(CARGO) build --release --locked --bin tagsight
+	mkdir -p $(EXPERIMENTS_OUT)
+	cp $(TARGET_DIR)/release/tagsight $(EXPERIMENTS_OUT)/tagsight
+	$(EXPERIMENTS_OUT)/tagsight experiment focus --out $(EXPERIMENTS_OUT) --doc docs/RESULTS.md

@@ -7,8 +7,8 @@ use std::process::ExitCode;
 use anyhow::Context;
 use clap::{Parser, Subcommand};
 use tagsight::cli::{
-    calibrate, check_config, decode, emulate, eval, inventory, record, replay, run as daemon,
-    simulate, subscribe,
+    calibrate, check_config, decode, emulate, eval, experiment, inventory, record, replay,
+    run as daemon, simulate, subscribe,
 };
 use tracing_subscriber::EnvFilter;
 
@@ -51,6 +51,9 @@ enum Command {
     /// Run a focus task over a simulated session and score it against the session's
     /// truth.json: ROC, localisation error, plots (DIR/report.json, roc.png, error_cdf.png).
     Eval(eval::EvalArgs),
+    /// Run the thesis' experiments on simulated sessions: `experiment focus` reproduces
+    /// Fig. 3.18-3.22 (DIR/results.json, the figures, DIR/RESULTS.md).
+    Experiment(experiment::ExperimentArgs),
 }
 
 impl Command {
@@ -98,6 +101,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Subscribe(args) => subscribe::run(&args)?,
         Command::Calibrate(args) => calibrate::run(&args)?,
         Command::Eval(args) => eval::run(&args)?,
+        Command::Experiment(args) => experiment::run(&args)?,
     }
     Ok(())
 }

@@ -12,6 +12,7 @@
 //! - [`calibrate`]: camera intrinsics and the belt plane from checkerboard images;
 //!   [`calibrate_rf`]: antenna positions and hardware phase offsets.
 //! - [`eval`]: a focus task run over a simulated session, scored against its truth.
+//! - [`experiment`]: the thesis' RF-Focus experiments (Fig. 3.18-3.22) on simulated sessions.
 //!
 //! Data goes to stdout, one record a line; logs and diagnostics go to stderr.
 
@@ -21,6 +22,7 @@ pub mod check_config;
 pub mod decode;
 pub mod emulate;
 pub mod eval;
+pub mod experiment;
 pub mod inventory;
 pub mod output;
 pub mod record;
@@ -133,6 +135,9 @@ pub enum CliError {
     /// `tagsight eval` could not evaluate (the message names the task, session or file).
     #[error("eval: {0}")]
     Eval(String),
+    /// `tagsight experiment` failed (the message names the session or file).
+    #[error("experiment: {0}")]
+    Experiment(String),
     /// A second SIGINT/SIGTERM arrived during the clean stop.
     #[error("interrupted again during the clean stop; exiting at once")]
     Interrupted,
