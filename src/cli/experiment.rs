@@ -144,6 +144,13 @@ fn run_focus(a: &FocusExperimentArgs) -> Result<(), CliError> {
     let plan = plan_of(a)?;
     let cfg = Config::load(&a.config)?;
     let base = Scene::shipped("conveyor").map_err(err)?;
+    let plans = figures();
+    let groups = cells_by_variant(&plans);
+    // Every configuration is built before anything is simulated: a bad one stops the run here.
+    let configs = groups
+        .iter()
+        .map(|(v, cells)| config_for(&cfg, cells, *v))
+        .collect::<Result<Vec<Config>, CliError>>()?;
     let sessions_dir = a.out.join("sessions");
     std::fs::create_dir_all(&sessions_dir)
         .map_err(|e| err(format!("{}: {e}", sessions_dir.display())))?;
@@ -151,14 +158,11 @@ fn run_focus(a: &FocusExperimentArgs) -> Result<(), CliError> {
         .enable_all()
         .build()
         .map_err(|e| err(format!("starting the async runtime: {e}")))?;
-    let plans = figures();
-    let groups = cells_by_variant(&plans);
     let all_cells: Vec<Cell> = groups.iter().flat_map(|(_, c)| c.iter().copied()).collect();
     let mut outcomes: Vec<(Cell, SeedOutcome)> = Vec::new();
     let mut sessions = Vec::new();
     let (mut simulate_s, mut evaluate_s) = (0.0, 0.0);
-    for (variant, cells) in &groups {
-        let task_cfg = config_for(&cfg, cells, *variant)?;
+    for ((variant, cells), task_cfg) in groups.iter().zip(&configs) {
         for &seed in &plan.seeds {
             let name = session_name(*variant, seed, plan.duration_s);
             let dir = sessions_dir.join(&name);
@@ -177,7 +181,7 @@ fn run_focus(a: &FocusExperimentArgs) -> Result<(), CliError> {
             let te = clock.now_utc_us();
             tracing::info!(session = %name, tasks = cells.len(), "replaying through the focus tasks");
             let truth = read_truth(&dir).map_err(err)?;
-            let collected = replay_results(&dir, &task_cfg)
+            let collected = replay_results(&dir, task_cfg)
                 .map_err(|e| err(format!("replaying {}: {e}", dir.display())))?;
             for (i, c) in cells.iter().enumerate() {
                 let task = task_cfg
