@@ -24,7 +24,7 @@ use crate::fusion::focus::offsets::{OffsetTableError, PhaseOffsetTable};
 use crate::fusion::focus::tracker::{
     Decision, FocusCounters, FocusError, FocusParams as TrackerParams, FocusSetup, FocusTracker,
 };
-use crate::model::{Epc, TagRead};
+use crate::model::{Epc, TagRead, Timestamp};
 use crate::results::{Identity, PixelBox, TaskId, TaskResult, Trajectory, TrajectoryPoint};
 use crate::sync::SyncedSample;
 use crate::vision::calibrate::{BeltCalibration, CalibrationError, CameraCalibration};
@@ -191,6 +191,15 @@ pub struct FocusTaskCounters {
 /// A shared view of a focus task's counters (for status, evaluation and tests).
 pub type SharedFocusCounters = Arc<Mutex<FocusTaskCounters>>;
 
+/// What the vision side makes of one frame for the tracker ([`FocusTask::frame_inputs`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct FrameInputs {
+    /// The frame's proposals inside `roi_m`, each with its belt-plane point, best first.
+    pub proposals: Vec<Proposal>,
+    /// One observation per EPC read at the frame (both antennas' matched reads, Eq. 3.37).
+    pub tags: Vec<TagObservation>,
+}
+
 /// The `focus` task (module documentation).
 pub struct FocusTask {
     id: TaskId,
@@ -325,6 +334,29 @@ impl FocusTask {
         obs
     }
 
+    /// The first half of [`Task::on_sample`], the vision side: the frame through the foreground
+    /// model and Edge Boxes, the proposals' centroids onto the belt plane, and the frame's
+    /// reads grouped into one observation per EPC. `None` when the frame cannot be looked at
+    /// (no pixels, a vision error: counted). Every frame must come through here, even one
+    /// without reads: MOG2 learns the background from all of them.
+    ///
+    /// `on_sample` is `frame_inputs` then [`decide`](Self::decide); the two are public so
+    /// that the per-frame cost of each can be measured apart (`benches/focus_task.rs`).
+    pub fn frame_inputs(&mut self, sample: &SyncedSample) -> Option<FrameInputs> {
+        let proposals = self.proposals(sample)?;
+        let tags = self.observations(sample);
+        Some(FrameInputs { proposals, tags })
+    }
+
+    /// The second half of [`Task::on_sample`], the fusion side: the frame at `t` with its
+    /// `inputs` into the [`FocusTracker`] (Eq. 3.6, 3.38–3.41), an [`Identity`] and a
+    /// [`Trajectory`] into `out` for every decision.
+    pub fn decide(&mut self, t: Timestamp, inputs: &FrameInputs, out: &mut Vec<TaskResult>) {
+        for d in self.tracker.push_frame(t, &inputs.proposals, &inputs.tags) {
+            self.publish(&d, out);
+        }
+    }
+
     fn publish(&self, d: &Decision, out: &mut Vec<TaskResult>) {
         let bbox = d
             .latest()
@@ -380,14 +412,8 @@ fn result_box(b: &crate::vision::PixelBox) -> PixelBox {
 impl Task for FocusTask {
     fn on_sample(&mut self, sample: &SyncedSample, out: &mut Vec<TaskResult>) {
         self.counters.samples += 1;
-        // Every frame goes through the foreground model (MOG2 learns the background from
-        // all of them), even one without reads.
-        let proposals = self.proposals(sample);
-        if let Some(proposals) = proposals {
-            let tags = self.observations(sample);
-            for d in self.tracker.push_frame(sample.utc_ns, &proposals, &tags) {
-                self.publish(&d, out);
-            }
+        if let Some(inputs) = self.frame_inputs(sample) {
+            self.decide(sample.utc_ns, &inputs, out);
         }
         self.counters.tracker = self.tracker.counters();
         if let Ok(mut s) = self.shared.lock() {
