@@ -14,11 +14,14 @@
 //!   intersect it with the plane lifted to the object's height.
 //! - [`calibrate`]: Zhang's camera calibration (intrinsics + distortion, Sec. 3.4.2 [116]) and
 //!   the belt plane's pose from one checkerboard image (solvePnP), and their files.
+//! - [`annotate`]: the `focus` task's identities and trajectories drawn on a session's frames,
+//!   written as an annotated MJPG AVI.
 //!
 //! OpenCV calls block: call these off the async threads (`shared/docs/STYLE.md`). No function
 //! here panics on a bad image (empty, wrong type or size): each returns a [`VisionError`] that
 //! says which image and what is wrong.
 
+pub mod annotate;
 pub mod calibrate;
 pub mod edges;
 pub mod foreground;
