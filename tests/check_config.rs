@@ -72,7 +72,7 @@ fn line_of(path: &Path, needle: &str) -> usize {
 
 #[test]
 fn a_value_out_of_range_exits_78_naming_the_key() {
-    let (_dir, path) = broken("delta_roi = 0.8", "delta_roi = 1.5");
+    let (_dir, path) = broken("delta_roi = 0.95", "delta_roi = 1.5");
     let out = check(&[path.as_os_str()]);
     let stderr = text(&out.stderr);
     assert_eq!(out.status.code(), Some(78), "{stderr}");
