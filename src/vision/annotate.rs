@@ -311,6 +311,14 @@ fn usable_box(b: &PixelBox) -> Option<PixelBox> {
     (finite && b.w > 0.0 && b.h > 0.0).then_some(*b)
 }
 
+/// Most label slots tried above (and inside) a box before labels may overlap.
+const MAX_STACK: i32 = 16;
+
+/// Whether two rectangles share any pixel.
+fn overlaps(a: &Rect, b: &Rect) -> bool {
+    a.x < b.x + b.width && b.x < a.x + a.width && a.y < b.y + b.height && b.y < a.y + a.height
+}
+
 /// A pixel coordinate for OpenCV (rounded; saturating, OpenCV clips what lies outside).
 fn px(v: f32) -> i32 {
     v.round() as i32
@@ -321,7 +329,8 @@ fn colour(c: [u8; 3]) -> Scalar {
 }
 
 /// Draws `overlays` on `frame` (BGR, 8-bit): each box in [`IN_ROI`] or [`OUTSIDE_ROI`] colour
-/// with its label on a filled tab above it (inside its top when there is no room above), and
+/// with its label on a filled tab above it (stacked upwards when several EPCs claim one box or
+/// labels would overlap; downwards inside the box at the image's top edge), and
 /// each trail as a polyline with a dot at its newest point. Returns the boxes drawn. `what`
 /// names the frame in errors.
 ///
@@ -346,8 +355,13 @@ pub fn draw_overlays(
     let font = imgproc::FONT_HERSHEY_SIMPLEX;
     let scale = 0.45;
     let mut boxes = 0;
+    // Label tabs drawn so far: several EPCs may claim the same box, so a tab goes to the first
+    // place above the box (or down inside it, at the image's top) that no other tab takes.
+    let mut tabs: Vec<Rect> = Vec::new();
+    let colour_of = |o: &Overlay| colour(if o.in_roi { IN_ROI } else { OUTSIDE_ROI });
+    // Trails first, then boxes, then labels: no line crosses a label.
     for o in overlays {
-        let c = colour(if o.in_roi { IN_ROI } else { OUTSIDE_ROI });
+        let c = colour_of(o);
         if o.trail.len() >= 2 {
             let pts: Vector<Point> = o
                 .trail
@@ -371,22 +385,45 @@ pub fn draw_overlays(
             )
             .cv(what, "circle")?;
         }
-        let Some(b) = o.bbox else { continue };
-        let rect = Rect::new(px(b.x), px(b.y), px(b.w).max(1), px(b.h).max(1));
-        imgproc::rectangle(frame, rect, c, LINE_PX, imgproc::LINE_8, 0).cv(what, "rectangle")?;
+    }
+    let rects: Vec<(&Overlay, Rect)> = overlays
+        .iter()
+        .filter_map(|o| {
+            o.bbox.map(|b| {
+                let rect = Rect::new(px(b.x), px(b.y), px(b.w).max(1), px(b.h).max(1));
+                (o, rect)
+            })
+        })
+        .collect();
+    for (o, rect) in &rects {
+        imgproc::rectangle(frame, *rect, colour_of(o), LINE_PX, imgproc::LINE_8, 0)
+            .cv(what, "rectangle")?;
+    }
+    for (o, rect) in &rects {
         let mut baseline = 0;
         let size = imgproc::get_text_size(&o.label, font, scale, 1, &mut baseline)
             .cv(what, "getTextSize")?;
         let tab_h = size.height + baseline + 4;
-        // Above the box when it fits, else inside its top edge.
-        let top = if rect.y - tab_h >= 0 {
-            rect.y - tab_h
-        } else {
-            rect.y
-        };
-        let tab = Rect::new(rect.x, top, size.width + 4, tab_h);
-        imgproc::rectangle(frame, tab, c, imgproc::FILLED, imgproc::LINE_8, 0)
-            .cv(what, "rectangle")?;
+        let tab_at = |top: i32| Rect::new(rect.x, top, size.width + 4, tab_h);
+        let above = (1..=MAX_STACK)
+            .map(|k| rect.y - k * tab_h)
+            .filter(|t| *t >= 0);
+        let inside = (0..MAX_STACK).map(|k| rect.y + k * tab_h);
+        let top = above
+            .chain(inside)
+            .find(|t| !tabs.iter().any(|r| overlaps(r, &tab_at(*t))))
+            .unwrap_or(rect.y);
+        let tab = tab_at(top);
+        tabs.push(tab);
+        imgproc::rectangle(
+            frame,
+            tab,
+            colour_of(o),
+            imgproc::FILLED,
+            imgproc::LINE_8,
+            0,
+        )
+        .cv(what, "rectangle")?;
         imgproc::put_text(
             frame,
             &o.label,
@@ -752,6 +789,62 @@ mod tests {
         assert_eq!(shown[1].bbox, None);
         assert_eq!(label_digits([&epc(A)]), LABEL_DIGITS);
         assert_eq!(short_label(&epc(A), 6), "000001");
+    }
+
+    #[test]
+    fn labels_of_one_box_are_stacked_and_drawn_over_trails() {
+        let mut frame =
+            Mat::new_rows_cols_with_default(240, 320, core::CV_8UC3, Scalar::all(0.0)).unwrap();
+        let overlay = |label: &str, in_roi, trail: Vec<[f32; 2]>| Overlay {
+            task: 1,
+            epc: epc(A),
+            label: label.into(),
+            in_roi,
+            score: 0.9,
+            bbox: Some(bx(100.0, 150.0, 80.0, 60.0)),
+            trail,
+        };
+        // The green one's trail runs right through where the red label goes.
+        let overlays = [
+            overlay("A00000001 0.900", true, vec![[50.0, 125.0], [250.0, 125.0]]),
+            overlay("B00000001 0.900", false, Vec::new()),
+        ];
+        assert_eq!(draw_overlays(&mut frame, &overlays, "test").unwrap(), 2);
+        let mut baseline = 0;
+        let size = imgproc::get_text_size(
+            "B00000001 0.900",
+            imgproc::FONT_HERSHEY_SIMPLEX,
+            0.45,
+            1,
+            &mut baseline,
+        )
+        .unwrap();
+        let tab_h = size.height + baseline + 4;
+        let at = |x: i32, y: i32| *frame.at_2d::<core::Vec3b>(y, x).unwrap();
+        let (black, green, red) = (
+            core::Vec3b::from([0, 0, 0]),
+            core::Vec3b::from([0, 255, 0]),
+            core::Vec3b::from([0, 0, 255]),
+        );
+        // Left column of each tab (no text there): green tab right above the box, the red one
+        // above it, nothing above that.
+        assert_eq!(at(100, 150 - tab_h + 1), green);
+        assert_eq!(at(100, 150 - 2 * tab_h + 1), red);
+        assert_eq!(at(100, 150 - 3 * tab_h + 1), black);
+        // Where the green trail (y = 125) crosses the red tab, the tab wins; beside it, the trail.
+        assert!(
+            ((150 - 2 * tab_h)..(150 - tab_h)).contains(&125),
+            "the trail must cross the red tab for this test (tab height {tab_h})"
+        );
+        assert_eq!(at(101, 125), red);
+        assert_eq!(at(60, 125), green);
+        // Not a frame the drawing takes.
+        let mut grey =
+            Mat::new_rows_cols_with_default(8, 8, core::CV_8UC1, Scalar::all(0.0)).unwrap();
+        assert!(matches!(
+            draw_overlays(&mut grey, &overlays, "grey"),
+            Err(VisionError::ImageType { .. })
+        ));
     }
 
     /// Largest "how much more `c` than the other two channels" in the 5×5 pixels about (x, y).
