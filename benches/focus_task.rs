@@ -61,6 +61,8 @@ use tagsight::sync::{SyncedSample, Synchronizer};
 const DURATION_S: f64 = 20.0;
 /// Tags in the scene: 5 on boxes, 10 false positives.
 const TAGS: usize = 15;
+/// The issue's budget for the whole task per frame.
+const BUDGET: Duration = Duration::from_millis(15);
 /// Passes over the session for the per-frame distribution.
 const PASSES: usize = 3;
 
@@ -303,11 +305,14 @@ struct Split {
 fn percentiles(workload: &str, name: &str, v: &mut [Duration]) {
     v.sort();
     let at = |q: f64| v[((v.len() - 1) as f64 * q).round() as usize].as_secs_f64() * 1e3;
+    let over = v.iter().filter(|d| **d > BUDGET).count();
     eprintln!(
-        "{workload}: per frame {name:>7}: median {:.2} ms, p90 {:.2} ms, max {:.2} ms ({} frames)",
+        "{workload}: per frame {name:>7}: median {:.2} ms, p90 {:.2} ms, max {:.2} ms, over \
+         {} ms: {over} ({} frames)",
         at(0.5),
         at(0.9),
         at(1.0),
+        BUDGET.as_millis(),
         v.len()
     );
 }
