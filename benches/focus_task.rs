@@ -102,11 +102,9 @@ impl Fixture {
     fn survey(&self, name: &'static str, task: TaskConfig) -> Workload {
         let mut survey = self.fresh_task(&task);
         let mut out = Vec::new();
-        let (mut busy, mut handed, mut boxes) = (Vec::new(), Vec::new(), Vec::new());
+        let (mut busy, mut handed) = (Vec::new(), Vec::new());
         for s in &self.samples {
-            let before = survey.counters();
             let inputs = survey.frame_inputs(s);
-            let after = survey.counters();
             let m = inputs.as_ref().map_or(0, |i| i.proposals.len());
             if let Some(i) = &inputs {
                 survey.decide(s.utc_ns, i, &mut out);
@@ -115,24 +113,14 @@ impl Fixture {
             busy.push(b);
             if b {
                 handed.push(m);
-                // What Edge Boxes gave, before the ROI and plane checks dropped any.
-                boxes.push(
-                    (after.proposals + after.outside_roi + after.unmappable_proposals)
-                        - (before.proposals + before.outside_roi + before.unmappable_proposals),
-                );
             }
         }
-        let mean = |v: &[usize]| v.iter().sum::<usize>() as f64 / v.len().max(1) as f64;
-        let boxes: Vec<usize> = boxes.into_iter().map(|b| b as usize).collect();
         eprintln!(
             "{name}: busy frames (proposals reach the tracker, all {TAGS} tags read): {} of {}; \
-             Edge Boxes gave {:.1} proposals a frame (10 in {} of them), the tracker got {:.1} \
-             (10 in {}); {} results",
+             the tracker got {:.1} proposals a frame (10 in {}); {} results",
             handed.len(),
             self.samples.len(),
-            mean(&boxes),
-            boxes.iter().filter(|b| **b >= 10).count(),
-            mean(&handed),
+            handed.iter().sum::<usize>() as f64 / handed.len().max(1) as f64,
             handed.iter().filter(|m| **m >= 10).count(),
             out.len(),
         );
