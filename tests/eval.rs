@@ -50,10 +50,23 @@ fn eval_on_a_simulated_session_writes_a_sane_report_and_both_plots() {
         "tagvision",
         "--out",
         out_dir.to_str().unwrap(),
+        "--video",
+        tmp.path().join("annotated.avi").to_str().unwrap(),
     ]);
     assert_success(&out, "eval");
     let summary = json_lines(&out);
     assert_eq!(summary.len(), 1, "one summary line");
+    // --video: every frame of the session written, some with boxes drawn.
+    let video = &summary[0]["video"];
+    assert_eq!(video["frames_written"], video["frames_read"], "{video}");
+    assert_eq!(video["undecodable"], 0, "{video}");
+    assert!(video["annotated"].as_u64().unwrap() > 0, "{video}");
+    assert!(
+        std::fs::metadata(tmp.path().join("annotated.avi"))
+            .unwrap()
+            .len()
+            > 0
+    );
 
     let truth = read_json(&session.join("truth.json"));
     let report = read_json(&out_dir.join("report.json"));

@@ -46,15 +46,30 @@ pub struct EvalArgs {
     /// Where report.json, roc.png and error_cdf.png go (created if missing).
     #[arg(long, value_name = "DIR")]
     pub out: PathBuf,
+    /// Also write the session's video with what the task decided drawn on it (boxes, EPC
+    /// labels, green in the ROI / red not, trajectory trails), MJPG AVI.
+    #[arg(long, value_name = "FILE")]
+    pub video: Option<PathBuf>,
 }
 
 fn parse_method(s: &str) -> Result<Method, String> {
     s.parse::<Method>().map_err(|e| e.to_string())
 }
 
+/// `--video`: where it went and what was drawn.
+#[derive(Debug, Serialize)]
+struct VideoSummary {
+    path: String,
+    #[serde(flatten)]
+    stats: crate::vision::annotate::AnnotateStats,
+}
+
 /// The line printed on stdout.
 #[derive(Debug, Serialize)]
 struct Summary<'a> {
+    /// The annotated video and what was written into it, when asked for.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    video: Option<VideoSummary>,
     method: &'a str,
     task: &'a str,
     tpr_at_fpr_0_1: Option<f64>,
@@ -117,6 +132,13 @@ pub fn run(args: &EvalArgs) -> Result<(), CliError> {
         "focus": collected.focus.iter().find(|(id, _)| *id == task.id).map(|(_, c)| c),
     });
     let out = write_outputs(&args.out, &report).map_err(|e| CliError::Eval(e.to_string()))?;
+    let video = match &args.video {
+        Some(path) => Some(
+            crate::vision::annotate::write_annotated_video(&args.session, &collected.results, path)
+                .map_err(|e| CliError::Eval(format!("annotated video: {e}")))?,
+        ),
+        None => None,
+    };
     let summary = Summary {
         method: &report.method,
         task: &task.name,
@@ -129,6 +151,12 @@ pub fn run(args: &EvalArgs) -> Result<(), CliError> {
         undecided: report.undecided.len(),
         missed_roi_tags: report.missed_roi_tags.len(),
         report: out.report.display().to_string(),
+        video: video
+            .zip(args.video.as_ref())
+            .map(|(stats, p)| VideoSummary {
+                path: p.display().to_string(),
+                stats,
+            }),
     };
     let line =
         serde_json::to_string(&summary).map_err(|e| CliError::Eval(format!("summary: {e}")))?;
