@@ -17,9 +17,11 @@
 //! order, so that MOG2 and the tracker see the session as the daemon would (at the end of the
 //! session the task is rebuilt and fed from the start again, untimed). Two workloads:
 //! - `demo`: the demo's `conveyor-focus` task as configured (top_k = 10, `roi_m` the 63 cm
-//!   square): Edge Boxes' top 10, of which those whose centroid lies in the ROI reach the
-//!   tracker (about half);
-//! - `no_roi`: the same without `roi_m`, so that the 10 proposals reach the tracker.
+//!   square; depending on the task's version the ROI drops proposals before the tracker or
+//!   scores trajectory steps inside the tracker: the survey prints how many proposals reach it);
+//! - `no_roi`: the same without `roi_m`, so that the 10 proposals reach the tracker;
+//! - `thesis`: the demo's task with the thesis' method (`rf-focus`, Eq. 3.38–3.41), whichever
+//!   method the demo configures.
 //!
 //! Benchmarks (criterion, one iteration = one busy frame), per workload:
 //! - `focus_task/<workload>/on_sample`: `Task::on_sample`, the whole task;
@@ -46,11 +48,12 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use criterion::{criterion_group, criterion_main, Criterion};
-use tagsight::config::{Config, Task as TaskConfig, TaskSpec};
+use tagsight::config::{Config, FocusParams, Task as TaskConfig, TaskSpec};
 use tagsight::daemon::app;
 use tagsight::daemon::collect::replay_results;
 use tagsight::daemon::focus::{FocusSetupFiles, FocusTask, SharedFocusCounters};
 use tagsight::daemon::task::Task;
+use tagsight::fusion::focus::Method;
 use tagsight::model::Timestamp;
 use tagsight::results::TaskResult;
 use tagsight::sim::scene::Scene;
@@ -232,14 +235,23 @@ fn fixture() -> (Fixture, TaskConfig) {
     (fx, task)
 }
 
-/// The demo's task, and the same with every proposal kept (no `roi_m`): the issue's
-/// 10 proposals reach the tracker on most busy frames.
-fn workloads(fx: &Fixture, demo: TaskConfig) -> [Workload; 2] {
-    let mut all = demo.clone();
-    if let TaskSpec::Focus { params, .. } = &mut all.spec {
-        params.roi_m = None;
-    }
-    [fx.survey("demo", demo), fx.survey("no_roi", all)]
+/// The demo's task; the same without `roi_m`; the same with the thesis' method (Eq. 3.38–3.41,
+/// whatever method the demo configures).
+fn workloads(fx: &Fixture, demo: TaskConfig) -> [Workload; 3] {
+    let with = |f: &dyn Fn(&mut FocusParams)| {
+        let mut t = demo.clone();
+        if let TaskSpec::Focus { params, .. } = &mut t.spec {
+            f(params);
+        }
+        t
+    };
+    let no_roi = with(&|p| p.roi_m = None);
+    let thesis = with(&|p| p.method = Method::RfFocus);
+    [
+        fx.survey("demo", demo),
+        fx.survey("no_roi", no_roi),
+        fx.survey("thesis", thesis),
+    ]
 }
 
 /// Feeds the session in order, frame after frame; each `next_busy` call feeds (untimed) up to
