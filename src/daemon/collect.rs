@@ -29,9 +29,6 @@ pub enum CollectError {
     /// A thread could not be started.
     #[error("starting the graph: {0}")]
     Spawn(std::io::Error),
-    /// The replay thread panicked.
-    #[error("the replay thread panicked")]
-    ReplayPanicked,
 }
 
 /// What a collected replay gives back.
@@ -88,13 +85,10 @@ pub fn replay_results(dir: &Path, cfg: &Config) -> Result<Collected, CollectErro
     .map_err(CollectError::Spawn)?;
     let counters = graph.counters();
     let inbox = graph.source_inbox();
-    let fed = std::thread::scope(|s| {
-        let feeder =
-            s.spawn(|| source::feed_replay(&session, &opts, None, StopSignal::new(), &inbox));
-        feeder.join()
-    });
+    // Fed from this thread; feed_replay closes the inbox when done, so the graph drains.
+    let fed = source::feed_replay(&session, &opts, None, StopSignal::new(), &inbox);
     graph.join();
-    let fed = fed.map_err(|_| CollectError::ReplayPanicked)??;
+    let fed = fed?;
     let results = std::mem::take(&mut *store.lock().unwrap_or_else(|p| p.into_inner()));
     let focus = tasks
         .focus

@@ -14,22 +14,7 @@ use crate::vision::PixelBox as Corners;
 /// A result's `x, y, w, h` box as corners. A negative or non-finite size gives an empty box
 /// (IoU 0), never a flipped one.
 pub fn result_box_corners(b: &ResultBox) -> Corners {
-    let (x, y) = (f64::from(b.x), f64::from(b.y));
-    let (w, h) = (f64::from(b.w).max(0.0), f64::from(b.h).max(0.0));
-    if !(x.is_finite() && y.is_finite() && w.is_finite() && h.is_finite()) {
-        return Corners {
-            x0: 0.0,
-            y0: 0.0,
-            x1: 0.0,
-            y1: 0.0,
-        };
-    }
-    Corners {
-        x0: x,
-        y0: y,
-        x1: x + w,
-        y1: y + h,
-    }
+    Corners::from_result_box(b)
 }
 
 /// IoU of a result's box with a truth box `[x0, y0, x1, y1]`; 0 for a non-finite or inverted

@@ -170,6 +170,27 @@ pub struct PixelBox {
 }
 
 impl PixelBox {
+    /// A result's `x, y, w, h` box ([`crate::results::PixelBox`]) as corners. A negative or
+    /// non-finite size gives an empty box (IoU 0), never a flipped one.
+    pub fn from_result_box(b: &crate::results::PixelBox) -> Self {
+        let (x, y) = (f64::from(b.x), f64::from(b.y));
+        let (w, h) = (f64::from(b.w).max(0.0), f64::from(b.h).max(0.0));
+        if !(x.is_finite() && y.is_finite() && w.is_finite() && h.is_finite()) {
+            return Self {
+                x0: 0.0,
+                y0: 0.0,
+                x1: 0.0,
+                y1: 0.0,
+            };
+        }
+        Self {
+            x0: x,
+            y0: y,
+            x1: x + w,
+            y1: y + h,
+        }
+    }
+
     /// From `[x0, y0, x1, y1]`.
     pub fn from_array(b: [f64; 4]) -> Self {
         Self {

@@ -626,32 +626,24 @@ fn best_coherent_chain(
         if let Some(c) = chain.get_mut(mid) {
             *c = Some(j0);
         }
-        let forward: Vec<usize> = (mid + 1..n).collect();
-        let backward: Vec<usize> = (0..mid).rev().collect();
-        for order in [forward, backward] {
-            let (mut at, mut at_t) = (*start, centre.t);
-            for l in order {
-                let Some(s) = samples.get(l) else { continue };
-                let bound = reach_bound(reach_m, max_speed_mps, (s.t - at_t).abs());
-                // The same object in the next frame: within the reach bound, and the box that
-                // overlaps the last one most (a nearer but smaller box is another part of it).
-                let next = s
-                    .proposals
-                    .iter()
-                    .enumerate()
-                    .filter(|(_, p)| (p.world - at.world).norm() <= bound)
-                    .map(|(j, p)| (j, p, box_iou(&p.bbox, &at.bbox)))
-                    .filter(|(_, _, iou)| *iou >= MIN_LINK_IOU)
-                    .max_by(|a, b| a.2.total_cmp(&b.2));
-                if let Some((j, p, _)) = next {
-                    if let Some(c) = chain.get_mut(l) {
-                        *c = Some(j);
-                    }
-                    at = *p;
-                    at_t = s.t;
-                }
-            }
-        }
+        follow_chain(
+            samples,
+            mid + 1..n,
+            start,
+            centre.t,
+            reach_m,
+            max_speed_mps,
+            &mut chain,
+        );
+        follow_chain(
+            samples,
+            (0..mid).rev(),
+            start,
+            centre.t,
+            reach_m,
+            max_speed_mps,
+            &mut chain,
+        );
         steps.clear();
         steps.extend(samples.iter().zip(&chain).map(|(s, c)| {
             CoherenceStep {
@@ -680,26 +672,49 @@ fn most_objectlike_near(proposals: &[Proposal], j: usize, radius_m: f64) -> usiz
         .unwrap_or(j)
 }
 
+/// Extends `chain` from `start` (the middle sample's proposal, at `start_t`) through the samples
+/// `order` visits: in each, the proposal within the reachability bound that overlaps the last
+/// linked box most (a nearer but smaller box is another part of the object); a sample without
+/// one keeps the chain where it was, and the bound grows with the time since.
+fn follow_chain(
+    samples: &[&StoredSample],
+    order: impl Iterator<Item = usize>,
+    start: &Proposal,
+    start_t: Timestamp,
+    reach_m: f64,
+    max_speed_mps: f64,
+    chain: &mut [Option<usize>],
+) {
+    let (mut at, mut at_t) = (*start, start_t);
+    for l in order {
+        let Some(s) = samples.get(l) else { continue };
+        let bound = reach_bound(reach_m, max_speed_mps, (s.t - at_t).abs());
+        let next = s
+            .proposals
+            .iter()
+            .enumerate()
+            .filter(|(_, p)| (p.world - at.world).norm() <= bound)
+            .map(|(j, p)| (j, p, box_iou(&p.bbox, &at.bbox)))
+            .filter(|(_, _, iou)| *iou >= MIN_LINK_IOU)
+            .max_by(|a, b| a.2.total_cmp(&b.2));
+        if let Some((j, p, _)) = next {
+            if let Some(c) = chain.get_mut(l) {
+                *c = Some(j);
+            }
+            at = *p;
+            at_t = s.t;
+        }
+    }
+}
+
 /// Least overlap of two boxes for `rf-focus-coherent`'s chain to take them for one object in
 /// successive frames (assumed: half of what a detection counts as a hit, IoU 0.5).
 const MIN_LINK_IOU: f64 = 0.25;
 
 /// Intersection over union of two boxes (origin + size), 0 when either is empty.
 fn box_iou(a: &crate::results::PixelBox, b: &crate::results::PixelBox) -> f64 {
-    let (ax1, ay1) = (f64::from(a.x + a.w), f64::from(a.y + a.h));
-    let (bx1, by1) = (f64::from(b.x + b.w), f64::from(b.y + b.h));
-    let iw = ax1.min(bx1) - f64::from(a.x.max(b.x));
-    let ih = ay1.min(by1) - f64::from(a.y.max(b.y));
-    if iw <= 0.0 || ih <= 0.0 {
-        return 0.0;
-    }
-    let inter = iw * ih;
-    let union = f64::from(a.w * a.h) + f64::from(b.w * b.h) - inter;
-    if union > 0.0 {
-        inter / union
-    } else {
-        0.0
-    }
+    use crate::vision::{metrics::iou, PixelBox};
+    iou(&PixelBox::from_result_box(a), &PixelBox::from_result_box(b))
 }
 
 /// Whether `p` lies in `roi` (`[x_min, y_min, x_max, y_max]`; `None`: everywhere).
