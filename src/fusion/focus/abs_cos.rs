@@ -24,74 +24,65 @@ pub struct AbsCosMax {
 
 /// `argmax_φ Σᵢ |cos(xᵢ − φ)|`, exactly (module doc). `None` when `x` is empty or holds a
 /// non-finite value. Ties go to the smallest φ found first.
+///
+/// Candidates are compared by the interval's closed form `A cos φ + B sin φ` (exact on the
+/// interval, kinks included: the term changing sign there is 0), so the sweep is O(n) after
+/// the sort; only the winner's value is summed term by term.
 pub fn maximise_abs_cos_sum(x: &[f64]) -> Option<AbsCosMax> {
     if x.is_empty() || x.iter().any(|v| !v.is_finite()) {
         return None;
     }
-    let xs: Vec<f64> = x.iter().map(|&v| wrap_pi(v)).collect();
     // For φ, xᵢ in [0, π): cos(xᵢ − φ) > 0 ⇔ |xᵢ − φ| < π/2. So just after φ = 0 term i is
     // positive iff xᵢ ≤ π/2, and it changes sign once in (0, π], at its kink
-    // xᵢ + π/2 (xᵢ ≤ π/2) or xᵢ − π/2 (xᵢ > π/2).
-    let mut kinks: Vec<(f64, usize)> = xs
-        .iter()
-        .enumerate()
-        .map(|(i, &v)| {
-            (
-                if v <= FRAC_PI_2 {
-                    v + FRAC_PI_2
-                } else {
-                    v - FRAC_PI_2
-                },
-                i,
-            )
-        })
-        .collect();
-    kinks.sort_by(|a, b| a.0.total_cmp(&b.0));
-    let mut sign: Vec<f64> = xs
-        .iter()
-        .map(|&v| if v <= FRAC_PI_2 { 1.0 } else { -1.0 })
-        .collect();
-    let (mut a, mut b) = xs.iter().zip(&sign).fold((0.0, 0.0), |(a, b), (&v, &s)| {
-        (a + s * v.cos(), b + s * v.sin())
-    });
+    // xᵢ + π/2 (xᵢ ≤ π/2) or xᵢ − π/2 (xᵢ > π/2). Per term: (kink, cos xᵢ, sin xᵢ), and its
+    // sign just after φ = 0 is that of cos xᵢ's contribution, +1 below π/2.
+    let mut kinks: Vec<(f64, f64, f64)> = Vec::with_capacity(x.len());
+    let (mut a, mut b) = (0.0, 0.0);
+    for &v in x {
+        let v = wrap_pi(v);
+        let (sin, cos) = v.sin_cos();
+        let (kink, s) = if v <= FRAC_PI_2 {
+            (v + FRAC_PI_2, 1.0)
+        } else {
+            (v - FRAC_PI_2, -1.0)
+        };
+        a += s * cos;
+        b += s * sin;
+        // Crossing the kink flips the sign: subtract twice the current contribution.
+        kinks.push((kink, 2.0 * s * cos, 2.0 * s * sin));
+    }
+    kinks.sort_by(|p, q| p.0.total_cmp(&q.0));
 
-    let eval = |phi: f64| -> f64 { xs.iter().map(|&v| (v - phi).cos().abs()).sum() };
-    let mut best = AbsCosMax {
-        phi: 0.0,
-        value: eval(0.0),
-    };
-    let consider = |phi: f64, best: &mut AbsCosMax| {
-        let phi = wrap_pi(phi);
-        let value = eval(phi);
-        if value > best.value {
-            *best = AbsCosMax { phi, value };
+    let (mut best_phi, mut best_value) = (0.0, a);
+    let mut consider = |phi: f64, value: f64| {
+        if value > best_value {
+            best_phi = phi;
+            best_value = value;
         }
     };
-
     let mut lo = 0.0;
     for idx in 0..=kinks.len() {
         let hi = kinks.get(idx).map_or(PI, |k| k.0);
-        // Stationary point of A cos φ + B sin φ (its maximum), if inside [lo, hi].
+        // Stationary point of A cos φ + B sin φ (its maximum, √(A² + B²)), if inside [lo, hi].
         if a != 0.0 || b != 0.0 {
             let theta = b.atan2(a);
             for cand in [theta, theta + 2.0 * PI, theta - 2.0 * PI] {
                 if cand >= lo && cand <= hi {
-                    consider(cand, &mut best);
+                    consider(cand, a.hypot(b));
                 }
             }
         }
-        consider(hi, &mut best);
-        // Cross the kink: its term changes sign.
-        if let Some(&(_, i)) = kinks.get(idx) {
-            if let (Some(s), Some(&v)) = (sign.get_mut(i), xs.get(i)) {
-                a -= 2.0 * *s * v.cos();
-                b -= 2.0 * *s * v.sin();
-                *s = -*s;
-            }
+        let (sin, cos) = hi.sin_cos();
+        consider(hi, a * cos + b * sin);
+        if let Some(&(_, da, db)) = kinks.get(idx) {
+            a -= da;
+            b -= db;
         }
         lo = hi;
     }
-    Some(best)
+    let phi = wrap_pi(best_phi);
+    let value = x.iter().map(|&v| (v - phi).cos().abs()).sum();
+    Some(AbsCosMax { phi, value })
 }
 
 #[cfg(test)]
@@ -144,7 +135,7 @@ mod tests {
     proptest! {
         #![proptest_config(ProptestConfig::with_cases(128))]
         #[test]
-        fn matches_a_fine_grid(x in proptest::collection::vec(-10.0f64..10.0, 1..12)) {
+        fn matches_a_fine_grid(x in proptest::collection::vec(-10.0f64..10.0, 1..80)) {
             let m = maximise_abs_cos_sum(&x).unwrap();
             let (_, g) = grid_max(&x, 5_000);
             // The exact optimum is never below the grid's and at most the grid's resolution above.

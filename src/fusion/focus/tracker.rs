@@ -607,6 +607,11 @@ impl FocusTracker {
 /// bound into the samples before and after it (a sample without one keeps the chain where it
 /// was, and the bound grows with the time since); the chain whose phase residuals are the
 /// most coherent wins. Returns C and, per sample, the chosen proposal's index. O(M² N).
+///
+/// Which chain the tag rides is decided over all its steps, inside the ROI or not; only the
+/// score returned counts the steps outside `roi` as 0 (as Eq. 3.41 counts a step without a
+/// proposal). Choosing the chain by the gated score would prefer, for a tag on an object
+/// that is leaving the ROI, another object that stays inside it.
 fn best_coherent_chain(
     samples: &[&StoredSample],
     reach_m: f64,
@@ -644,21 +649,36 @@ fn best_coherent_chain(
             max_speed_mps,
             &mut chain,
         );
-        steps.clear();
-        steps.extend(samples.iter().zip(&chain).map(|(s, c)| {
-            CoherenceStep {
-                sample: s.sample,
-                distances_m: c
-                    .filter(|&j| s.proposals.get(j).is_some_and(|p| in_region(roi, &p.world)))
-                    .and_then(|j| s.distances.get(j).copied()),
-            }
-        }));
+        fill_steps(&mut steps, samples, &chain, None);
         let c = trajectory_coherence(&steps);
         if c > best.0 {
             best = (c, chain.clone());
         }
     }
+    if roi.is_some() && best.0 > 0.0 {
+        fill_steps(&mut steps, samples, &best.1, roi);
+        best.0 = trajectory_coherence(&steps);
+    }
     best
+}
+
+/// The coherence steps of `chain` over `samples`; a step whose proposal lies outside `roi`
+/// has no distances (it counts 0).
+fn fill_steps(
+    steps: &mut Vec<CoherenceStep>,
+    samples: &[&StoredSample],
+    chain: &[Option<usize>],
+    roi: Option<[f64; 4]>,
+) {
+    steps.clear();
+    steps.extend(samples.iter().zip(chain).map(|(s, c)| {
+        CoherenceStep {
+            sample: s.sample,
+            distances_m: c
+                .filter(|&j| s.proposals.get(j).is_some_and(|p| in_region(roi, &p.world)))
+                .and_then(|j| s.distances.get(j).copied()),
+        }
+    }));
 }
 
 /// The first proposal (best objectness: the vision side orders them so) whose centroid lies
