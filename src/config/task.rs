@@ -196,12 +196,18 @@ pub struct FocusParams {
     /// samples, metres, > 0 and <= 10 (default 0.08: λ/4, the thesis' value).
     pub reach_bound_m: f64,
     /// `roi_m`: the region of interest on the belt plane, `[x_min, y_min, x_max, y_max]` in
-    /// the belt frame of the belt-plane calibration, metres: a trajectory step whose object lies
-    /// outside it counts 0 in the trajectory score, so only tags on objects inside it pass
-    /// δ_ROI (Sec. 3.4.5: "tags read from outside the ROI"); objects are tracked across its
-    /// border. Absent: the whole camera view is the region.
+    /// the belt frame of the belt-plane calibration, metres: only tags on objects inside it
+    /// pass δ_ROI (Sec. 3.4.5: "tags read from outside the ROI"); objects are tracked across
+    /// its border. Absent: the whole camera view is the region.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub roi_m: Option<[f64; 4]>,
+    /// `roi_rule`: how a trajectory partly outside `roi_m` scores: `"outside-is-missing"` (a
+    /// step outside counts 0, as a missing one in Eq. 3.41) or `"majority"` (the score over
+    /// all steps, in full when at least half are inside, proportionally less below). Absent:
+    /// the method's default, `majority` for `rf-focus-coherent`, `outside-is-missing` for the
+    /// others.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub roi_rule: Option<crate::fusion::focus::RoiRule>,
     /// `max_speed_mps`: when positive, the bound between two samples Δt apart is
     /// max(δ_P, v Δt), for tags read less often than the thesis' 0.08 s; 0 keeps the fixed
     /// δ_P, 0..=100 m/s (default 0).
@@ -227,6 +233,7 @@ impl Default for FocusParams {
             object_height_m: 0.0,
             reach_bound_m: 0.08,
             roi_m: None,
+            roi_rule: None,
             max_speed_mps: 0.0,
             same_channel: true,
             forget_after_s: 2.0,

@@ -140,6 +140,7 @@ fn focus_params_default_to_the_thesis_values() {
     assert_eq!(params.delta_roi, 0.95);
     assert_eq!(params.top_k, 10);
     assert_eq!(params.method, crate::fusion::focus::Method::RfFocus);
+    assert_eq!(params.roi_rule, None); // the method's own
     assert!(calibration.camera.ends_with("cal/camera.yaml"));
     assert!(calibration.camera.is_absolute() || calibration.camera.starts_with("/"));
 }
@@ -341,6 +342,23 @@ fn an_unknown_key_is_named_with_line_and_column() {
         "unknown field",
     );
     problem_at("[readr]\naddress = \"x\"\n", "readr", "unknown field");
+}
+
+#[test]
+fn the_roi_rule_is_one_of_two_names() {
+    let c = parse(&with_focus("roi_rule = \"majority\"\n")).unwrap();
+    let TaskSpec::Focus { params, .. } = &c.tasks[1].spec else {
+        panic!("not focus");
+    };
+    assert_eq!(
+        params.roi_rule,
+        Some(crate::fusion::focus::RoiRule::Majority)
+    );
+    problem_at(
+        &with_focus("roi_rule = \"most\"\n"),
+        "tasks[1].params.roi_rule",
+        "unknown variant `most`",
+    );
 }
 
 #[test]

@@ -167,6 +167,7 @@ pub fn tracker_params(p: &FocusParams) -> TrackerParams {
         forget_after_ns: (p.forget_after_s * 1e9).min(i64::MAX as f64) as i64,
         max_tags: p.max_tags as usize,
         roi_m: p.roi_m,
+        roi_rule: p.roi_rule,
     }
 }
 

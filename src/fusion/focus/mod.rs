@@ -34,6 +34,7 @@ pub mod tracker;
 pub use observation::{Antenna, AntennaPair, AntennaPhase, Proposal, TagObservation};
 pub use offsets::{OffsetEntry, PhaseOffsetTable};
 pub use scorer::{MatchScorer, Method};
+pub use search::RoiRule;
 pub use tracker::{
     Decision, FocusCounters, FocusError, FocusParams, FocusSetup, FocusTracker, TrajectoryStep,
 };

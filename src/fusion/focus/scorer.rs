@@ -10,6 +10,7 @@ use std::sync::Arc;
 use super::baselines::{RssiDifference, TagVision, TellMeWhatISee};
 use super::observation::DualSample;
 use super::score::RfFocus;
+use super::search::RoiRule;
 
 /// The tag's first fusion sample of its current track: TagVision's "initial motion blobs".
 #[derive(Debug, Clone, PartialEq)]
@@ -85,6 +86,15 @@ impl Method {
         Method::RssiDiff,
         Method::RfFocusCoherent,
     ];
+
+    /// The ROI rule used when a task does not set one: the thesis' for its methods and the
+    /// baselines, [`RoiRule::Majority`] for ours (docs/RESULTS.md has both for each).
+    pub fn default_roi_rule(self) -> RoiRule {
+        match self {
+            Method::RfFocusCoherent => RoiRule::Majority,
+            _ => RoiRule::OutsideIsMissing,
+        }
+    }
 
     /// The name used on the command line and in reports.
     pub fn name(self) -> &'static str {

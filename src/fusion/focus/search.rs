@@ -101,6 +101,43 @@ pub fn trajectory_score(centres: &[Option<CentreChoice>]) -> f64 {
     }
 }
 
+/// How a trajectory that is partly outside the ROI is scored (`roi_rule` in a focus task).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum RoiRule {
+    /// A step whose object lies outside the ROI counts 0, as a step without a proposal does
+    /// in Eq. 3.41: the thesis' reading, where proposals exist only inside the ROI.
+    OutsideIsMissing,
+    /// The score over all steps, weighted by [`roi_weight`] of the share inside: a window
+    /// is in the ROI when most of it is.
+    Majority,
+}
+
+impl RoiRule {
+    /// The name in the configuration and in reports.
+    pub fn name(self) -> &'static str {
+        match self {
+            RoiRule::OutsideIsMissing => "outside-is-missing",
+            RoiRule::Majority => "majority",
+        }
+    }
+}
+
+/// The weight a trajectory's score gets for the share of its steps whose object lies in the
+/// ROI: 1 from half of them up, proportionally less below (0 for none). Our rule, not the
+/// thesis': its objects circled inside the ROI and never left it, so Eq. 3.41 did not have to
+/// say what a window that straddles the border is. Here a window is in the ROI when most of
+/// it is (the evaluation labels it so, `src/eval/segments.rs`), and the score then says how
+/// well the tag matches its trajectory, not how much of it was inside. `share` outside
+/// [0, 1] is clamped.
+pub fn roi_weight(share: f64) -> f64 {
+    if share.is_finite() {
+        (2.0 * share).clamp(0.0, 1.0)
+    } else {
+        0.0
+    }
+}
+
 /// The in-ROI decision of Sec. 3.4.5: `Γ̄ > δ_ROI`.
 pub fn is_in_roi(trajectory_score: f64, roi_threshold: f64) -> bool {
     trajectory_score > roi_threshold

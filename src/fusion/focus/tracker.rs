@@ -35,7 +35,10 @@ use super::observation::{
 use super::offsets::PhaseOffsetTable;
 use super::phase::phase_period_distance_m;
 use super::scorer::{MatchScorer, Method, ScoreInput, ScoreSkip, TrackStart};
-use super::search::{best_centre_proposal, is_in_roi, trajectory_score, CentreChoice, FrameScores};
+use super::search::{
+    best_centre_proposal, is_in_roi, roi_weight, trajectory_score, CentreChoice, FrameScores,
+    RoiRule,
+};
 
 /// The mid-band frequency of the China band (920.625–924.375 MHz), Hz, for the default δ_P.
 const DEFAULT_BAND_CENTRE_HZ: f64 = 922.5e6;
@@ -61,11 +64,13 @@ pub struct FocusParams {
     /// Most tags tracked at once; beyond it the longest-unseen track is dropped (counted).
     pub max_tags: usize,
     /// The region of interest on the belt plane, `[x_min, y_min, x_max, y_max]` in the world
-    /// frame, metres: a trajectory step whose chosen proposal lies outside it counts 0 in the
-    /// trajectory score, as a step without a proposal does in Eq. 3.41 (Sec. 3.4.5: a tag is
-    /// in the ROI when its trajectory is). `None`: everywhere. Tracking itself uses every
-    /// proposal, so an object crossing the border is followed across it.
+    /// frame, metres (Sec. 3.4.5: a tag is in the ROI when its trajectory is); how a
+    /// trajectory partly outside it scores is `roi_rule`'s. `None`: everywhere. Tracking
+    /// itself uses every proposal, so an object crossing the border is followed across it.
     pub roi_m: Option<[f64; 4]>,
+    /// How steps outside `roi_m` count; `None`: the method's
+    /// [`default_roi_rule`](Method::default_roi_rule).
+    pub roi_rule: Option<RoiRule>,
 }
 
 impl Default for FocusParams {
@@ -78,6 +83,7 @@ impl Default for FocusParams {
             forget_after_ns: 2_000_000_000,
             max_tags: 1024,
             roi_m: None,
+            roi_rule: None,
         }
     }
 }
@@ -484,6 +490,7 @@ impl FocusTracker {
         let reach = |a: &StoredSample, b: &StoredSample| {
             reach_bound(reach_m, speed, b.t.saturating_sub(a.t))
         };
+        let roi_rule = self.roi_rule();
         let track = self.tracks.get_mut(&obs.epc)?;
         track.last_t = t;
         track.samples.push_back(StoredSample {
@@ -535,7 +542,33 @@ impl FocusTracker {
         }
         if self.method == Method::RfFocusCoherent {
             let samples: Vec<&StoredSample> = track.samples.iter().collect();
-            let (score, chain) = best_coherent_chain(&samples, reach_m, speed, self.params.roi_m);
+            let (coherence, chain) = best_coherent_chain(&samples, reach_m, speed);
+            let roi = self.params.roi_m;
+            let inside = |s: &&StoredSample, c: &Option<usize>| {
+                c.and_then(|j| s.proposals.get(j))
+                    .is_some_and(|p| in_region(roi, &p.world))
+            };
+            let score = match roi_rule {
+                _ if roi.is_none() => coherence,
+                RoiRule::Majority => {
+                    let k = samples
+                        .iter()
+                        .zip(&chain)
+                        .filter(|(s, c)| inside(s, c))
+                        .count();
+                    coherence * roi_weight(k as f64 / n as f64)
+                }
+                RoiRule::OutsideIsMissing => {
+                    let gated: Vec<Option<usize>> = samples
+                        .iter()
+                        .zip(&chain)
+                        .map(|(s, c)| c.filter(|_| inside(s, c)))
+                        .collect();
+                    let mut steps = Vec::with_capacity(n);
+                    fill_steps(&mut steps, &samples, &gated);
+                    trajectory_coherence(&steps)
+                }
+            };
             let trajectory = samples
                 .iter()
                 .zip(&chain)
@@ -562,17 +595,26 @@ impl FocusTracker {
         }
         let roi = self.params.roi_m;
         let interior = track.samples.range(1..n - 1);
-        let centres: Vec<Option<CentreChoice>> = interior
-            .clone()
-            .map(|s| {
-                s.centre.filter(|c| {
-                    s.proposals
-                        .get(c.index)
-                        .is_some_and(|p| in_region(roi, &p.world))
-                })
-            })
-            .collect();
-        let score = trajectory_score(&centres);
+        let inside = |s: &StoredSample| {
+            s.centre
+                .and_then(|c| s.proposals.get(c.index))
+                .is_some_and(|p| in_region(roi, &p.world))
+        };
+        let score = match roi_rule {
+            RoiRule::Majority => {
+                let centres: Vec<Option<CentreChoice>> =
+                    interior.clone().map(|s| s.centre).collect();
+                let k = interior.clone().filter(|s| inside(s)).count();
+                trajectory_score(&centres) * roi_weight(k as f64 / (n - 2) as f64)
+            }
+            RoiRule::OutsideIsMissing => {
+                let centres: Vec<Option<CentreChoice>> = interior
+                    .clone()
+                    .map(|s| s.centre.filter(|_| inside(s)))
+                    .collect();
+                trajectory_score(&centres)
+            }
+        };
         let trajectory = interior
             .map(|s| TrajectoryStep {
                 t: s.t,
@@ -587,6 +629,13 @@ impl FocusTracker {
             score,
             trajectory,
         })
+    }
+
+    /// The ROI rule in force: the parameter's, or the method's default.
+    pub fn roi_rule(&self) -> RoiRule {
+        self.params
+            .roi_rule
+            .unwrap_or_else(|| self.method.default_roi_rule())
     }
 
     fn evict_longest_unseen(&mut self) {
@@ -608,15 +657,13 @@ impl FocusTracker {
 /// was, and the bound grows with the time since); the chain whose phase residuals are the
 /// most coherent wins. Returns C and, per sample, the chosen proposal's index. O(M² N).
 ///
-/// Which chain the tag rides is decided over all its steps, inside the ROI or not; only the
-/// score returned counts the steps outside `roi` as 0 (as Eq. 3.41 counts a step without a
-/// proposal). Choosing the chain by the gated score would prefer, for a tag on an object
-/// that is leaving the ROI, another object that stays inside it.
+/// The chain is chosen over all its steps, inside the ROI or not; the caller weights its score
+/// by the ROI. Choosing it by a score with the ROI in it would prefer, for a tag on an object
+/// that is leaving the ROI, another object that stays inside.
 fn best_coherent_chain(
     samples: &[&StoredSample],
     reach_m: f64,
     max_speed_mps: f64,
-    roi: Option<[f64; 4]>,
 ) -> (f64, Vec<Option<usize>>) {
     let n = samples.len();
     let mid = n / 2;
@@ -649,35 +696,21 @@ fn best_coherent_chain(
             max_speed_mps,
             &mut chain,
         );
-        fill_steps(&mut steps, samples, &chain, None);
+        fill_steps(&mut steps, samples, &chain);
         let c = trajectory_coherence(&steps);
         if c > best.0 {
             best = (c, chain.clone());
         }
     }
-    if roi.is_some() && best.0 > 0.0 {
-        fill_steps(&mut steps, samples, &best.1, roi);
-        best.0 = trajectory_coherence(&steps);
-    }
     best
 }
 
-/// The coherence steps of `chain` over `samples`; a step whose proposal lies outside `roi`
-/// has no distances (it counts 0).
-fn fill_steps(
-    steps: &mut Vec<CoherenceStep>,
-    samples: &[&StoredSample],
-    chain: &[Option<usize>],
-    roi: Option<[f64; 4]>,
-) {
+/// The coherence steps of `chain` over `samples`.
+fn fill_steps(steps: &mut Vec<CoherenceStep>, samples: &[&StoredSample], chain: &[Option<usize>]) {
     steps.clear();
-    steps.extend(samples.iter().zip(chain).map(|(s, c)| {
-        CoherenceStep {
-            sample: s.sample,
-            distances_m: c
-                .filter(|&j| s.proposals.get(j).is_some_and(|p| in_region(roi, &p.world)))
-                .and_then(|j| s.distances.get(j).copied()),
-        }
+    steps.extend(samples.iter().zip(chain).map(|(s, c)| CoherenceStep {
+        sample: s.sample,
+        distances_m: c.and_then(|j| s.distances.get(j).copied()),
     }));
 }
 

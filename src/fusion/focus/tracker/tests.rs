@@ -6,6 +6,7 @@ use super::*;
 use crate::fusion::focus::observation::{Antenna, AntennaPhase};
 use crate::fusion::focus::offsets::OffsetEntry;
 use crate::fusion::focus::search::tests::brute_force;
+use crate::fusion::focus::RoiRule;
 use crate::results::PixelBox;
 use nalgebra::{Point3, Vector3};
 use proptest::prelude::*;
@@ -245,43 +246,58 @@ fn conveyor_tag_is_matched_to_its_box_and_the_outside_tag_is_not() {
 #[test]
 fn a_tag_leaving_the_roi_keeps_its_object_and_loses_score() {
     // The ROI ends at x = 0: A's box 0 crosses it at frame 50, box 2 (no tag) at frame 75.
-    // While A's window straddles the border, box 2 is wholly inside and box 0 half outside;
-    // the trajectory must stay on box 0 (the chain is chosen over all steps) while the score,
-    // which counts steps outside the ROI as 0, falls.
-    let mut s = setup(Method::RfFocusCoherent);
-    s.params.roi_m = Some([-1.0, -1.0, 0.0, 1.0]);
-    let mut tracker = FocusTracker::new(s).unwrap();
-    let mut world = Conveyor {
-        rng: ChaCha8Rng::seed_from_u64(5),
-        noise: Normal::new(0.0, 0.03).unwrap(),
-    };
-    let (mut straddling, mut correct, mut steps) = (Vec::new(), 0usize, 0usize);
-    for k in 0..95 {
-        let (proposals, tags) = world.frame(k);
-        for d in tracker.push_frame(k * FRAME_NS, &proposals, &tags) {
-            if d.epc != epc(1) {
-                continue;
-            }
-            for s in &d.trajectory {
-                steps += 1;
-                let truth = Conveyor::boxes(s.t / FRAME_NS)[0];
-                if s.proposal.is_some_and(|p| (p.world - truth).norm() < 1e-9) {
-                    correct += 1;
+    // While A's window straddles the border, box 2 is wholly inside and box 0 partly outside;
+    // the trajectory must stay on box 0 (the chain is chosen over all steps) while the score
+    // falls as the ROI rule says.
+    for rule in [RoiRule::Majority, RoiRule::OutsideIsMissing] {
+        let mut s = setup(Method::RfFocusCoherent);
+        s.params.roi_m = Some([-1.0, -1.0, 0.0, 1.0]);
+        s.params.roi_rule = Some(rule);
+        let mut tracker = FocusTracker::new(s).unwrap();
+        assert_eq!(tracker.roi_rule(), rule);
+        let mut world = Conveyor {
+            rng: ChaCha8Rng::seed_from_u64(5),
+            noise: Normal::new(0.0, 0.03).unwrap(),
+        };
+        let (mut scores, mut correct, mut steps) = (Vec::new(), 0usize, 0usize);
+        for k in 0..95 {
+            let (proposals, tags) = world.frame(k);
+            for d in tracker.push_frame(k * FRAME_NS, &proposals, &tags) {
+                if d.epc != epc(1) {
+                    continue;
                 }
+                for s in &d.trajectory {
+                    steps += 1;
+                    let truth = Conveyor::boxes(s.t / FRAME_NS)[0];
+                    if s.proposal.is_some_and(|p| (p.world - truth).norm() < 1e-9) {
+                        correct += 1;
+                    }
+                }
+                scores.push((k, d.score));
             }
-            if (55..=75).contains(&k) {
-                straddling.push((k, d.score));
+        }
+        assert!(
+            correct as f64 >= 0.95 * steps as f64,
+            "{rule:?}: A matched its box in {correct}/{steps} steps"
+        );
+        let at = |k: i64| scores.iter().find(|s| s.0 == k).map(|s| s.1).unwrap();
+        // Frame 45: the window (frames 16–45) is wholly inside; frame 58: 22 of its 30 steps
+        // (frames 29–50; at frame 50 the box is on the border, x = 0, which is inside);
+        // frame 75: 5 (frames 46–50).
+        let (full, most, few) = (at(45), at(58), at(75));
+        assert!(full > 0.95, "{rule:?}: {full}");
+        match rule {
+            RoiRule::Majority => {
+                // Half or more inside: the full score; below, 2·share of it.
+                assert!((most - full).abs() < 0.05, "{rule:?}: {most} vs {full}");
+                assert!(few < 2.0 * 5.0 / 30.0 + 1e-9, "{rule:?}: {few}");
+            }
+            RoiRule::OutsideIsMissing => {
+                assert!(most < 22.0 / 30.0 + 1e-9 && most > 0.65, "{rule:?}: {most}");
+                assert!(few < 5.0 / 30.0 + 1e-9, "{rule:?}: {few}");
             }
         }
     }
-    assert!(
-        correct as f64 >= 0.95 * steps as f64,
-        "A matched its box in {correct}/{steps} steps"
-    );
-    // Frame 55: 24 of the window's 30 steps are inside; frame 75: 4.
-    let (first, last) = (straddling.first().unwrap(), straddling.last().unwrap());
-    assert!(first.1 > 0.6, "{first:?}");
-    assert!(last.1 < 0.3, "{last:?}");
 }
 
 #[test]
