@@ -208,6 +208,10 @@ pub struct FocusParams {
     /// others.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub roi_rule: Option<crate::fusion::focus::RoiRule>,
+    /// `chain_samples`: `rf-focus-coherent` chooses the object a tag rides over this many
+    /// samples (when more than `samples_n`) and scores it over the last `samples_n`; ours,
+    /// 0..=1000 (default 0: the score's window).
+    pub chain_samples: u32,
     /// `max_speed_mps`: when positive, the bound between two samples Δt apart is
     /// max(δ_P, v Δt), for tags read less often than the thesis' 0.08 s; 0 keeps the fixed
     /// δ_P, 0..=100 m/s (default 0).
@@ -234,6 +238,7 @@ impl Default for FocusParams {
             reach_bound_m: 0.08,
             roi_m: None,
             roi_rule: None,
+            chain_samples: 0,
             max_speed_mps: 0.0,
             same_channel: true,
             forget_after_s: 2.0,
@@ -733,6 +738,12 @@ fn validate_spec(
                 u64::from(p.samples_n),
                 3,
                 10_000,
+            );
+            c.range_u64(
+                &format!("{pkey}.chain_samples"),
+                u64::from(p.chain_samples),
+                0,
+                1000,
             );
             c.range_u64(&format!("{pkey}.top_k"), u64::from(p.top_k), 1, 1000);
             c.range_f64(

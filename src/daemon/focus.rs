@@ -168,6 +168,7 @@ pub fn tracker_params(p: &FocusParams) -> TrackerParams {
         max_tags: p.max_tags as usize,
         roi_m: p.roi_m,
         roi_rule: p.roi_rule,
+        chain_samples: p.chain_samples as usize,
     }
 }
 

@@ -68,6 +68,10 @@ pub struct FocusParams {
     /// trajectory partly outside it scores is `roi_rule`'s. `None`: everywhere. Tracking
     /// itself uses every proposal, so an object crossing the border is followed across it.
     pub roi_m: Option<[f64; 4]>,
+    /// `rf-focus-coherent` only: the chain is chosen over the last `max(N, chain_samples)`
+    /// samples and scored over the last N (ours; 0 or N: the window of the score). More
+    /// samples tell parallel objects apart, whose distances change alike over N alone.
+    pub chain_samples: usize,
     /// How steps outside `roi_m` count; `None`: the method's
     /// [`default_roi_rule`](Method::default_roi_rule).
     pub roi_rule: Option<RoiRule>,
@@ -84,6 +88,7 @@ impl Default for FocusParams {
             max_tags: 1024,
             roi_m: None,
             roi_rule: None,
+            chain_samples: 0,
         }
     }
 }
@@ -294,7 +299,8 @@ impl FocusTracker {
     /// # Errors
     /// Replaces the parameters on a running tracker (SIGHUP): δ_ROI, δ_P, the speed bound,
     /// forgetting and the track limit apply from the next frame; centre choices already made
-    /// keep the δ_P they were made with. N cannot change here (the windows would no longer be
+    /// keep the δ_P they were made with; a new `chain_samples` applies from the next sample.
+    /// N cannot change here (the windows would no longer be
     /// N long): build a new tracker for that.
     ///
     /// # Errors
@@ -491,6 +497,7 @@ impl FocusTracker {
             reach_bound(reach_m, speed, b.t.saturating_sub(a.t))
         };
         let roi_rule = self.roi_rule();
+        let kept = self.kept_samples();
         let track = self.tracks.get_mut(&obs.epc)?;
         track.last_t = t;
         track.samples.push_back(StoredSample {
@@ -532,17 +539,22 @@ impl FocusTracker {
                 }
             }
         }
-        if track.samples.len() > n {
+        // A while, not an if: a reload may have shortened the window.
+        while track.samples.len() > kept {
             if let Some(old) = track.samples.pop_front() {
                 self.scratch = old.scores;
             }
         }
-        if track.samples.len() < n {
+        let len = track.samples.len();
+        if len < n {
             return None;
         }
         if self.method == Method::RfFocusCoherent {
-            let samples: Vec<&StoredSample> = track.samples.iter().collect();
-            let (coherence, chain) = best_coherent_chain(&samples, reach_m, speed);
+            let all: Vec<&StoredSample> = track.samples.iter().collect();
+            // The chain is chosen over up to `chain_samples` samples, scored over the last N.
+            let (coherence, chain) = best_coherent_chain(&all, reach_m, speed, n);
+            let samples = all.get(len - n..).unwrap_or_default();
+            let chain = chain.get(len - n..).unwrap_or_default();
             let roi = self.params.roi_m;
             let inside = |s: &&StoredSample, c: &Option<usize>| {
                 c.and_then(|j| s.proposals.get(j))
@@ -553,7 +565,7 @@ impl FocusTracker {
                 RoiRule::Majority => {
                     let k = samples
                         .iter()
-                        .zip(&chain)
+                        .zip(chain)
                         .filter(|(s, c)| inside(s, c))
                         .count();
                     coherence * roi_weight(k as f64 / n as f64)
@@ -561,17 +573,17 @@ impl FocusTracker {
                 RoiRule::OutsideIsMissing => {
                     let gated: Vec<Option<usize>> = samples
                         .iter()
-                        .zip(&chain)
+                        .zip(chain)
                         .map(|(s, c)| c.filter(|_| inside(s, c)))
                         .collect();
                     let mut steps = Vec::with_capacity(n);
-                    fill_steps(&mut steps, &samples, &gated);
+                    fill_steps(&mut steps, samples, &gated);
                     trajectory_coherence(&steps)
                 }
             };
             let trajectory = samples
                 .iter()
-                .zip(&chain)
+                .zip(chain)
                 .take(n - 1)
                 .skip(1)
                 .map(|(s, c)| {
@@ -594,7 +606,7 @@ impl FocusTracker {
             });
         }
         let roi = self.params.roi_m;
-        let interior = track.samples.range(1..n - 1);
+        let interior = track.samples.range(len - n + 1..len - 1);
         let inside = |s: &StoredSample| {
             s.centre
                 .and_then(|c| s.proposals.get(c.index))
@@ -631,6 +643,15 @@ impl FocusTracker {
         })
     }
 
+    /// Samples kept per track: N, or `chain_samples` when it is longer (rf-focus-coherent).
+    fn kept_samples(&self) -> usize {
+        if self.method == Method::RfFocusCoherent {
+            self.params.samples.max(self.params.chain_samples)
+        } else {
+            self.params.samples
+        }
+    }
+
     /// The ROI rule in force: the parameter's, or the method's default.
     pub fn roi_rule(&self) -> RoiRule {
         self.params
@@ -655,7 +676,8 @@ impl FocusTracker {
 /// the middle sample, the chain that follows the nearest proposal within the reachability
 /// bound into the samples before and after it (a sample without one keeps the chain where it
 /// was, and the bound grows with the time since); the chain whose phase residuals are the
-/// most coherent wins. Returns C and, per sample, the chosen proposal's index. O(M² N).
+/// most coherent wins. Returns the chosen chain's C over the last `scored` samples and, per
+/// sample, its proposal index. O(M² N).
 ///
 /// The chain is chosen over all its steps, inside the ROI or not; the caller weights its score
 /// by the ROI. Choosing it by a score with the ROI in it would prefer, for a tag on an object
@@ -664,6 +686,7 @@ fn best_coherent_chain(
     samples: &[&StoredSample],
     reach_m: f64,
     max_speed_mps: f64,
+    scored: usize,
 ) -> (f64, Vec<Option<usize>>) {
     let n = samples.len();
     let mid = n / 2;
@@ -701,6 +724,16 @@ fn best_coherent_chain(
         if c > best.0 {
             best = (c, chain.clone());
         }
+    }
+    // The score is the chosen chain's coherence over the last `scored` samples.
+    if n > scored && best.0 > 0.0 {
+        let from = n - scored;
+        fill_steps(
+            &mut steps,
+            samples.get(from..).unwrap_or_default(),
+            best.1.get(from..).unwrap_or_default(),
+        );
+        best.0 = trajectory_coherence(&steps);
     }
     best
 }

@@ -301,6 +301,44 @@ fn a_tag_leaving_the_roi_keeps_its_object_and_loses_score() {
 }
 
 #[test]
+fn a_longer_chain_window_keeps_the_score_window_and_the_object() {
+    // chain_samples = 60 > N = 30: decisions start at the 30th sample as before, trajectories
+    // keep N − 2 steps, and tag A still rides its box.
+    let mut s = setup(Method::RfFocusCoherent);
+    s.params.chain_samples = 60;
+    let mut tracker = FocusTracker::new(s).unwrap();
+    let mut world = Conveyor {
+        rng: ChaCha8Rng::seed_from_u64(6),
+        noise: Normal::new(0.0, 0.03).unwrap(),
+    };
+    let (mut decisions, mut correct, mut steps) = (0usize, 0usize, 0usize);
+    for k in 0..120 {
+        let (proposals, tags) = world.frame(k);
+        for d in tracker.push_frame(k * FRAME_NS, &proposals, &tags) {
+            assert_eq!(d.trajectory.len(), 28);
+            // The steps are the last N samples' interior: frames k − 28 ..= k − 1.
+            assert_eq!(d.trajectory.first().map(|s| s.t), Some((k - 28) * FRAME_NS));
+            assert!((0.0..=1.0).contains(&d.score));
+            decisions += 1;
+            if d.epc == epc(1) {
+                for s in &d.trajectory {
+                    steps += 1;
+                    let truth = Conveyor::boxes(s.t / FRAME_NS)[0];
+                    if s.proposal.is_some_and(|p| (p.world - truth).norm() < 1e-9) {
+                        correct += 1;
+                    }
+                }
+            }
+        }
+    }
+    assert_eq!(decisions, 2 * (120 - 29));
+    assert!(
+        correct as f64 >= 0.95 * steps as f64,
+        "A matched its box in {correct}/{steps} steps"
+    );
+}
+
+#[test]
 fn every_method_runs_on_the_conveyor_and_reports_scores_in_range() {
     for method in Method::ALL {
         let mut tracker = FocusTracker::new(setup(method)).unwrap();
