@@ -90,11 +90,13 @@ fn rf_focus_recognises_and_localises_the_boxes_on_a_simulated_conveyor() {
         assert_eq!(missed, 0, "{}: {}", summary(r), r["missed_roi_tags"]);
     }
     // Measured when written (2026-12-14): TPR 0.78, AUC 0.87, error 0.26 (ours); AUC 0.76,
-    // error 0.43 (the thesis' score). Chance is AUC 0.5, TPR 0.1 at FPR 0.1.
-    assert!(number(&ours, "tpr_at_fpr_0_1") >= 0.5, "{}", summary(&ours));
-    assert!(number(&ours, "auc") >= 0.78, "{}", summary(&ours));
+    // error 0.43 (the thesis' score). With the majority ROI rule and chain_samples = 60
+    // (2026-12-15): ours TPR 0.889, AUC 0.959, error 0.115; the thesis' unchanged. Chance is
+    // AUC 0.5, TPR 0.1 at FPR 0.1.
+    assert!(number(&ours, "tpr_at_fpr_0_1") >= 0.7, "{}", summary(&ours));
+    assert!(number(&ours, "auc") >= 0.88, "{}", summary(&ours));
     assert!(
-        number(&ours, "localization_error") <= 0.4,
+        number(&ours, "localization_error") <= 0.3,
         "{}",
         summary(&ours)
     );
