@@ -101,6 +101,19 @@ fn trials(p: &Pooled) -> String {
     format!("{} / {}", p.positives, p.negatives)
 }
 
+/// The heading of a figure's section.
+fn title(f: Figure) -> &'static str {
+    match f {
+        Figure::Fig3_18 => {
+            "ROI tag recognition, default setup (K = 5, N = 30, 10 false-positive tags)"
+        }
+        Figure::Fig3_19 => "ROI tag localisation error, default setup",
+        Figure::Fig3_20 => "number of ROI tags (N = 10)",
+        Figure::Fig3_21 => "fusion samples per decision N (K = 5)",
+        Figure::Fig3_22 => "false-positive tags (K = 5, N = 30)",
+    }
+}
+
 /// The generated part: run information and one table per figure, with links to the figures'
 /// PNGs under `figures_dir` (relative to the markdown file).
 pub fn results_markdown(r: &ExperimentResults, figures_dir: &str) -> String {
@@ -124,17 +137,16 @@ pub fn results_markdown(r: &ExperimentResults, figures_dir: &str) -> String {
     );
     s.push('\n');
     for plan in figures() {
+        let f = plan.figure;
+        let _ = writeln!(s, "### Fig. {}: {}\n", f.number(), title(f));
+        let _ = writeln!(
+            s,
+            "![Fig. {}]({figures_dir}/{})\n",
+            f.number(),
+            f.file_name()
+        );
         match plan.figure {
             Figure::Fig3_18 => {
-                let _ = writeln!(
-                    s,
-                    "### Fig. 3.18: ROI tag recognition, default setup (K = 5, N = 30, 10 false-positive tags)\n"
-                );
-                let _ = writeln!(
-                    s,
-                    "![Fig. 3.18]({figures_dir}/{})\n",
-                    Figure::Fig3_18.file_name()
-                );
                 s.push_str("| method | TPR @ FPR 0.1 | seeds | with misses | AUC | trials | thesis TPR |\n|---|---|---|---|---|---|---|\n");
                 for m in &plan.methods {
                     if let Some(p) = plan.settings.first().and_then(|st| r.cell(st, *m)) {
@@ -153,15 +165,6 @@ pub fn results_markdown(r: &ExperimentResults, figures_dir: &str) -> String {
                 }
             }
             Figure::Fig3_19 => {
-                let _ = writeln!(
-                    s,
-                    "### Fig. 3.19: ROI tag localisation error, default setup\n"
-                );
-                let _ = writeln!(
-                    s,
-                    "![Fig. 3.19]({figures_dir}/{})\n",
-                    Figure::Fig3_19.file_name()
-                );
                 s.push_str("| method | mean Error_P | seeds | positive trials | thesis |\n|---|---|---|---|---|\n");
                 for m in &plan.methods {
                     if let Some(p) = plan.settings.first().and_then(|st| r.cell(st, *m)) {
@@ -178,12 +181,6 @@ pub fn results_markdown(r: &ExperimentResults, figures_dir: &str) -> String {
                 }
             }
             Figure::Fig3_20 => {
-                let _ = writeln!(s, "### Fig. 3.20: number of ROI tags (N = 10)\n");
-                let _ = writeln!(
-                    s,
-                    "![Fig. 3.20]({figures_dir}/{})\n",
-                    Figure::Fig3_20.file_name()
-                );
                 s.push_str("| ROI tags | proposals | method | TPR @ FPR 0.1 | seeds | with misses | mean Error_P | trials | thesis TPR | thesis Error_P |\n|---|---|---|---|---|---|---|---|---|---|\n");
                 for st in &plan.settings {
                     for m in &plan.methods {
@@ -212,12 +209,6 @@ pub fn results_markdown(r: &ExperimentResults, figures_dir: &str) -> String {
                 }
             }
             Figure::Fig3_21 => {
-                let _ = writeln!(s, "### Fig. 3.21: fusion samples per decision N (K = 5)\n");
-                let _ = writeln!(
-                    s,
-                    "![Fig. 3.21]({figures_dir}/{})\n",
-                    Figure::Fig3_21.file_name()
-                );
                 s.push_str("| N | method | TPR @ FPR 0.1 | seeds | with misses | AUC | trials | thesis TPR |\n|---|---|---|---|---|---|---|---|\n");
                 setting_rows(&mut s, r, &plan.settings, &plan.methods, |st, m| {
                     (
@@ -231,12 +222,6 @@ pub fn results_markdown(r: &ExperimentResults, figures_dir: &str) -> String {
                 });
             }
             Figure::Fig3_22 => {
-                let _ = writeln!(s, "### Fig. 3.22: false-positive tags (K = 5, N = 30)\n");
-                let _ = writeln!(
-                    s,
-                    "![Fig. 3.22]({figures_dir}/{})\n",
-                    Figure::Fig3_22.file_name()
-                );
                 s.push_str("| false-positive tags | method | TPR @ FPR 0.1 | seeds | with misses | AUC | trials | thesis |\n|---|---|---|---|---|---|---|---|\n");
                 setting_rows(&mut s, r, &plan.settings, &plan.methods, |st, m| {
                     (

@@ -552,23 +552,33 @@ impl FocusTracker {
         if self.method == Method::RfFocusCoherent {
             let all: Vec<&StoredSample> = track.samples.iter().collect();
             // The chain is chosen over up to `chain_samples` samples, scored over the last N.
-            let (coherence, chain) = best_coherent_chain(&all, reach_m, speed, n);
+            let (window_coherence, chain) = best_coherent_chain(&all, reach_m, speed);
             let samples = all.get(len - n..).unwrap_or_default();
             let chain = chain.get(len - n..).unwrap_or_default();
             let roi = self.params.roi_m;
-            let inside = |s: &&StoredSample, c: &Option<usize>| {
-                c.and_then(|j| s.proposals.get(j))
-                    .is_some_and(|p| in_region(roi, &p.world))
+            let inside = |s: &&StoredSample, c: &Option<usize>| proposal_in_roi(s, *c, roi);
+            // C over the last N: the search's own value when it looked at N samples only.
+            let coherence_of = |chain: &[Option<usize>]| {
+                let mut steps = Vec::with_capacity(n);
+                fill_steps(&mut steps, samples, chain);
+                trajectory_coherence(&steps)
+            };
+            let last_n = || {
+                if len == n || window_coherence <= 0.0 {
+                    window_coherence
+                } else {
+                    coherence_of(chain)
+                }
             };
             let score = match roi_rule {
-                _ if roi.is_none() => coherence,
+                _ if roi.is_none() => last_n(),
                 RoiRule::Majority => {
                     let k = samples
                         .iter()
                         .zip(chain)
                         .filter(|(s, c)| inside(s, c))
                         .count();
-                    coherence * roi_weight(k as f64 / n as f64)
+                    last_n() * roi_weight(k as f64 / n as f64)
                 }
                 RoiRule::OutsideIsMissing => {
                     let gated: Vec<Option<usize>> = samples
@@ -576,9 +586,7 @@ impl FocusTracker {
                         .zip(chain)
                         .map(|(s, c)| c.filter(|_| inside(s, c)))
                         .collect();
-                    let mut steps = Vec::with_capacity(n);
-                    fill_steps(&mut steps, samples, &gated);
-                    trajectory_coherence(&steps)
+                    coherence_of(&gated)
                 }
             };
             let trajectory = samples
@@ -607,11 +615,7 @@ impl FocusTracker {
         }
         let roi = self.params.roi_m;
         let interior = track.samples.range(len - n + 1..len - 1);
-        let inside = |s: &StoredSample| {
-            s.centre
-                .and_then(|c| s.proposals.get(c.index))
-                .is_some_and(|p| in_region(roi, &p.world))
-        };
+        let inside = |s: &StoredSample| proposal_in_roi(s, s.centre.map(|c| c.index), roi);
         let score = match roi_rule {
             RoiRule::Majority => {
                 let centres: Vec<Option<CentreChoice>> =
@@ -676,8 +680,7 @@ impl FocusTracker {
 /// the middle sample, the chain that follows the nearest proposal within the reachability
 /// bound into the samples before and after it (a sample without one keeps the chain where it
 /// was, and the bound grows with the time since); the chain whose phase residuals are the
-/// most coherent wins. Returns the chosen chain's C over the last `scored` samples and, per
-/// sample, its proposal index. O(M² N).
+/// most coherent wins. Returns its C and, per sample, its proposal index. O(M² N).
 ///
 /// The chain is chosen over all its steps, inside the ROI or not; the caller weights its score
 /// by the ROI. Choosing it by a score with the ROI in it would prefer, for a tag on an object
@@ -686,7 +689,6 @@ fn best_coherent_chain(
     samples: &[&StoredSample],
     reach_m: f64,
     max_speed_mps: f64,
-    scored: usize,
 ) -> (f64, Vec<Option<usize>>) {
     let n = samples.len();
     let mid = n / 2;
@@ -725,17 +727,13 @@ fn best_coherent_chain(
             best = (c, chain.clone());
         }
     }
-    // The score is the chosen chain's coherence over the last `scored` samples.
-    if n > scored && best.0 > 0.0 {
-        let from = n - scored;
-        fill_steps(
-            &mut steps,
-            samples.get(from..).unwrap_or_default(),
-            best.1.get(from..).unwrap_or_default(),
-        );
-        best.0 = trajectory_coherence(&steps);
-    }
     best
+}
+
+/// Whether sample `s`'s proposal `j` lies in `roi` (no proposal: no).
+fn proposal_in_roi(s: &StoredSample, j: Option<usize>, roi: Option<[f64; 4]>) -> bool {
+    j.and_then(|j| s.proposals.get(j))
+        .is_some_and(|p| in_region(roi, &p.world))
 }
 
 /// The coherence steps of `chain` over `samples`.

@@ -22,6 +22,7 @@ use std::path::Path;
 use nalgebra::Point3;
 use serde::{Deserialize, Serialize};
 
+use super::input_file::{self, InputFileError};
 use crate::fusion::focus::observation::{Antenna, AntennaPair, MAX_WORLD_COORDINATE_M};
 
 /// `format` of an antenna-position file.
@@ -30,8 +31,6 @@ pub const ANTENNA_FILE_FORMAT: &str = "tagsight-antenna-positions";
 pub const ANTENNA_FILE_VERSION: u32 = 1;
 /// The only frame positions are given in: the belt plane's (its checkerboard's).
 pub const ANTENNA_FILE_FRAME: &str = "belt";
-/// Largest antenna file read, bytes.
-pub const MAX_ANTENNA_FILE_BYTES: u64 = 1 << 20;
 /// Highest reader antenna port (LLRP AntennaID of an R420 with hubs stays far below it).
 pub const MAX_PORT: u16 = 32;
 
@@ -84,6 +83,15 @@ pub enum AntennaFileError {
     },
 }
 
+impl From<InputFileError> for AntennaFileError {
+    fn from(e: InputFileError) -> Self {
+        match e {
+            InputFileError::Io { path, source } => Self::Io { path, source },
+            InputFileError::Invalid { path, problems } => Self::Invalid { path, problems },
+        }
+    }
+}
+
 impl AntennaFile {
     /// A file holding `antennas`.
     pub fn new(antennas: Vec<AntennaEntry>) -> Self {
@@ -98,18 +106,11 @@ impl AntennaFile {
     /// Every problem with the content.
     pub fn problems(&self) -> Vec<String> {
         let mut p = Vec::new();
-        if self.format != ANTENNA_FILE_FORMAT {
-            p.push(format!(
-                "format is {:?}, expected {ANTENNA_FILE_FORMAT:?}",
-                self.format
-            ));
-        }
-        if self.version != ANTENNA_FILE_VERSION {
-            p.push(format!(
-                "version {} is not supported (this build reads {ANTENNA_FILE_VERSION})",
-                self.version
-            ));
-        }
+        input_file::header_problems(
+            &mut p,
+            (&self.format, ANTENNA_FILE_FORMAT),
+            (self.version, ANTENNA_FILE_VERSION),
+        );
         if self.frame != ANTENNA_FILE_FRAME {
             p.push(format!(
                 "frame is {:?}; positions must be in the {ANTENNA_FILE_FRAME:?} frame",
@@ -152,42 +153,16 @@ impl AntennaFile {
     /// # Errors
     /// [`AntennaFileError::Invalid`] naming every problem.
     pub fn parse(text: &str, path: &Path) -> Result<Self, AntennaFileError> {
-        let invalid = |problems| AntennaFileError::Invalid {
-            path: path.to_path_buf(),
-            problems,
-        };
-        let file: Self = toml::from_str(text).map_err(|e| invalid(vec![e.to_string()]))?;
-        let problems = file.problems();
-        if problems.is_empty() {
-            Ok(file)
-        } else {
-            Err(invalid(problems))
-        }
+        Ok(input_file::parse_checked(text, path, Self::problems)?)
     }
 
     /// Reads and checks a file.
     ///
     /// # Errors
     /// [`AntennaFileError::Io`], or [`AntennaFileError::Invalid`] (also for a file larger than
-    /// [`MAX_ANTENNA_FILE_BYTES`] or not UTF-8).
+    /// [`input_file::MAX_INPUT_FILE_BYTES`] or not UTF-8).
     pub fn load(path: &Path) -> Result<Self, AntennaFileError> {
-        let io = |source| AntennaFileError::Io {
-            path: path.to_path_buf(),
-            source,
-        };
-        let invalid = |why: String| AntennaFileError::Invalid {
-            path: path.to_path_buf(),
-            problems: vec![why],
-        };
-        let len = std::fs::metadata(path).map_err(io)?.len();
-        if len > MAX_ANTENNA_FILE_BYTES {
-            return Err(invalid(format!(
-                "{len} bytes: larger than the {MAX_ANTENNA_FILE_BYTES} an antenna file may be"
-            )));
-        }
-        let bytes = std::fs::read(path).map_err(io)?;
-        let text = String::from_utf8(bytes).map_err(|_| invalid("not UTF-8 text".into()))?;
-        Self::parse(&text, path)
+        Ok(input_file::load_checked(path, Self::problems)?)
     }
 
     /// Writes the file.

@@ -1,5 +1,5 @@
 //! Reading the calibration tools' input files (tape measurements, known tag placements, the
-//! reflector plan): size-capped, UTF-8, TOML parsed into a schema with unknown keys refused,
+//! reflector plan, antenna positions): size-capped, UTF-8, TOML parsed into a schema with unknown keys refused,
 //! then checked, every problem named with the file. No thesis equation lives here; the files
 //! feed Eq. 3.36 ([`super::measurements`]), Eq. 3.34–3.35 ([`super::known_placements`]) and
 //! Eq. 3.16–3.35 ([`super::reflector_plan`]).
@@ -72,6 +72,55 @@ pub fn parse_toml<T: serde::de::DeserializeOwned>(
     path: &Path,
 ) -> Result<T, InputFileError> {
     toml::from_str(text).map_err(|e| InputFileError::invalid(path, vec![e.to_string()]))
+}
+
+/// Parses `text` into `T` (as [`parse_toml`]) and runs `problems` on it: the file, or an
+/// [`InputFileError::Invalid`] naming every problem; `path` only names it in errors.
+///
+/// # Errors
+/// As [`parse_toml`]; [`InputFileError::Invalid`] when `problems` finds any.
+pub fn parse_checked<T: serde::de::DeserializeOwned>(
+    text: &str,
+    path: &Path,
+    problems: impl Fn(&T) -> Vec<String>,
+) -> Result<T, InputFileError> {
+    let file: T = parse_toml(text, path)?;
+    let found = problems(&file);
+    if found.is_empty() {
+        Ok(file)
+    } else {
+        Err(InputFileError::invalid(path, found))
+    }
+}
+
+/// [`read_text`], then [`parse_checked`].
+///
+/// # Errors
+/// As those two.
+pub fn load_checked<T: serde::de::DeserializeOwned>(
+    path: &Path,
+    problems: impl Fn(&T) -> Vec<String>,
+) -> Result<T, InputFileError> {
+    parse_checked(&read_text(path)?, path, problems)
+}
+
+/// The problems of a versioned file's header: its `format` and `version` against the ones
+/// this build reads, pushed onto `out`.
+pub fn header_problems(
+    out: &mut Vec<String>,
+    (format, expected_format): (&str, &str),
+    (version, expected_version): (u32, u32),
+) {
+    if format != expected_format {
+        out.push(format!(
+            "format is {format:?}, expected {expected_format:?}"
+        ));
+    }
+    if version != expected_version {
+        out.push(format!(
+            "version {version} is not supported (this build reads {expected_version})"
+        ));
+    }
 }
 
 /// Whether every coordinate of `p` is finite and within `limit` metres of the origin.

@@ -129,18 +129,11 @@ impl KnownDistancesFile {
     /// Every problem with the content, each naming its key.
     pub fn problems(&self) -> Vec<String> {
         let mut out = Vec::new();
-        if self.format != KNOWN_DISTANCES_FORMAT {
-            out.push(format!(
-                "format is {:?}, expected {KNOWN_DISTANCES_FORMAT:?}",
-                self.format
-            ));
-        }
-        if self.version != KNOWN_DISTANCES_VERSION {
-            out.push(format!(
-                "version {} is not supported (this build reads {KNOWN_DISTANCES_VERSION})",
-                self.version
-            ));
-        }
+        input_file::header_problems(
+            &mut out,
+            (&self.format, KNOWN_DISTANCES_FORMAT),
+            (self.version, KNOWN_DISTANCES_VERSION),
+        );
         if self.placements.is_empty() {
             out.push("no [[placement]] entry".into());
         }
@@ -201,13 +194,7 @@ impl KnownDistancesFile {
     /// # Errors
     /// [`InputFileError::Invalid`] naming every problem.
     pub fn parse(text: &str, path: &Path) -> Result<Self, InputFileError> {
-        let file: Self = input_file::parse_toml(text, path)?;
-        let problems = file.problems();
-        if problems.is_empty() {
-            Ok(file)
-        } else {
-            Err(InputFileError::invalid(path, problems))
-        }
+        input_file::parse_checked(text, path, Self::problems)
     }
 
     /// Reads and checks a file.
@@ -215,7 +202,7 @@ impl KnownDistancesFile {
     /// # Errors
     /// As [`input_file::read_text`] and [`Self::parse`].
     pub fn load(path: &Path) -> Result<Self, InputFileError> {
-        Self::parse(&input_file::read_text(path)?, path)
+        input_file::load_checked(path, Self::problems)
     }
 
     /// Whether any placement gives a position (and so needs the antenna file).

@@ -101,18 +101,11 @@ impl MeasurementFile {
     /// Every problem with the content, each naming its key.
     pub fn problems(&self) -> Vec<String> {
         let mut out = Vec::new();
-        if self.format != MEASUREMENTS_FORMAT {
-            out.push(format!(
-                "format is {:?}, expected {MEASUREMENTS_FORMAT:?}",
-                self.format
-            ));
-        }
-        if self.version != MEASUREMENTS_VERSION {
-            out.push(format!(
-                "version {} is not supported (this build reads {MEASUREMENTS_VERSION})",
-                self.version
-            ));
-        }
+        input_file::header_problems(
+            &mut out,
+            (&self.format, MEASUREMENTS_FORMAT),
+            (self.version, MEASUREMENTS_VERSION),
+        );
         if self.frame != ANTENNA_FILE_FRAME {
             out.push(format!(
                 "frame is {:?}; corners must be in the {ANTENNA_FILE_FRAME:?} frame",
@@ -161,13 +154,7 @@ impl MeasurementFile {
     /// # Errors
     /// [`InputFileError::Invalid`] naming every problem.
     pub fn parse(text: &str, path: &Path) -> Result<Self, InputFileError> {
-        let file: Self = input_file::parse_toml(text, path)?;
-        let problems = file.problems();
-        if problems.is_empty() {
-            Ok(file)
-        } else {
-            Err(InputFileError::invalid(path, problems))
-        }
+        input_file::parse_checked(text, path, Self::problems)
     }
 
     /// Reads and checks a file.
@@ -175,7 +162,7 @@ impl MeasurementFile {
     /// # Errors
     /// As [`input_file::read_text`] and [`Self::parse`].
     pub fn load(path: &Path) -> Result<Self, InputFileError> {
-        Self::parse(&input_file::read_text(path)?, path)
+        input_file::load_checked(path, Self::problems)
     }
 
     /// Eq. 3.36 for every antenna, in file order.

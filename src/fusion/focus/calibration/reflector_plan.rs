@@ -137,18 +137,11 @@ impl ReflectorPlan {
     /// Every problem with the content, each naming its key.
     pub fn problems(&self) -> Vec<String> {
         let mut out = Vec::new();
-        if self.format != REFLECTOR_PLAN_FORMAT {
-            out.push(format!(
-                "format is {:?}, expected {REFLECTOR_PLAN_FORMAT:?}",
-                self.format
-            ));
-        }
-        if self.version != REFLECTOR_PLAN_VERSION {
-            out.push(format!(
-                "version {} is not supported (this build reads {REFLECTOR_PLAN_VERSION})",
-                self.version
-            ));
-        }
+        input_file::header_problems(
+            &mut out,
+            (&self.format, REFLECTOR_PLAN_FORMAT),
+            (self.version, REFLECTOR_PLAN_VERSION),
+        );
         if self.steps_m.is_empty() {
             out.push("steps_m: at least one step (two positions) is needed".into());
         }
@@ -240,13 +233,7 @@ impl ReflectorPlan {
     /// # Errors
     /// [`InputFileError::Invalid`] naming every problem.
     pub fn parse(text: &str, path: &Path) -> Result<Self, InputFileError> {
-        let file: Self = input_file::parse_toml(text, path)?;
-        let problems = file.problems();
-        if problems.is_empty() {
-            Ok(file)
-        } else {
-            Err(InputFileError::invalid(path, problems))
-        }
+        input_file::parse_checked(text, path, Self::problems)
     }
 
     /// Reads and checks a file.
@@ -254,7 +241,7 @@ impl ReflectorPlan {
     /// # Errors
     /// As [`input_file::read_text`] and [`Self::parse`].
     pub fn load(path: &Path) -> Result<Self, InputFileError> {
-        Self::parse(&input_file::read_text(path)?, path)
+        input_file::load_checked(path, Self::problems)
     }
 
     /// The index of `epc` among the plan's tags.
