@@ -6,9 +6,12 @@
 # make test   deps, then format check, clippy (no warnings), the whole test suite
 # make bench  the decode and camera-conversion benchmarks (criterion) and the sllurp baseline
 # make fuzz   run each cargo-fuzz target for FUZZ_SECONDS (needs cargo-fuzz)
-# make install  build the release binary and install it with the systemd unit, the sysusers and
-#             tmpfiles files and the example configuration (PREFIX, DESTDIR, SYSCONFDIR aware;
-#             an existing /etc/tagsight/tagsight.toml is never overwritten)
+# make release  build the release binary, as yourself: $(TARGET_DIR)/release/tagsight
+# make install  install that binary with the systemd unit, the sysusers and tmpfiles files and
+#             the example configuration (PREFIX, DESTDIR, SYSCONFDIR aware; an existing
+#             /etc/tagsight/tagsight.toml is never overwritten). It never builds: run
+#             `make release` first as yourself, then `sudo make install` (root's PATH has no
+#             rustup cargo, and a root build would leave root-owned files in target/)
 # make uninstall  remove what install put in place, except the configuration
 # make experiments  release build, then `tagsight experiment focus` (thesis Fig. 3.18-3.22, 5 seeds
 #             of 30 s): sessions and files under $(TARGET_DIR)/experiments, the tables into
@@ -70,7 +73,7 @@ test: deps
 demo: deps
 	$(CARGO) build --release --locked --bin tagsight
 	@set -e; \
-	bin=./target/release/tagsight; out=target/demo; mkdir -p $$out; \
+	bin=$(TARGET_DIR)/release/tagsight; out=$(TARGET_DIR)/demo; mkdir -p $$out; \
 	if [ ! -f $$out/conveyor/manifest.toml ]; then \
 	  echo "== simulating the conveyor scene (thesis Sec. 3.5.4), 20 s -> $$out/conveyor"; \
 	  $$bin simulate conveyor --out $$out/conveyor --duration 20 >/dev/null; \
@@ -122,9 +125,11 @@ fuzz:
 release:
 	$(CARGO) build --release --locked --bin tagsight
 
-install: release install-files
+# Installs the binary `make release` built; refuses, saying so, when there is none.
+install: install-files
 
 install-files:
+	@[ -x "$(INSTALL_BIN)" ] || { echo "make install: no $(INSTALL_BIN); build it first as yourself with 'make release', then run 'sudo make install'" >&2; exit 1; }
 	install -D -m 0755 $(INSTALL_BIN) $(DESTDIR)$(BINDIR)/tagsight
 	install -d -m 0755 $(DESTDIR)$(UNITDIR) $(DESTDIR)$(CONFDIR)/calibration
 	sed -e 's|/usr/local/bin/tagsight|$(BINDIR)/tagsight|g' -e 's|/etc/tagsight/|$(CONFDIR)/|g' \

@@ -157,3 +157,58 @@ fn other_failures_keep_exit_status_1() {
         .unwrap();
     assert_eq!(out.status.code(), Some(1), "{}", text(&out.stderr));
 }
+
+/// The gantry file with a task appended, in a directory that has its calibration files.
+fn with_task(task: &str) -> (tempfile::TempDir, PathBuf) {
+    let (dir, path) = broken("x", "x");
+    let mut text = std::fs::read_to_string(&path).unwrap();
+    text.push_str(task);
+    std::fs::write(&path, text).unwrap();
+    (dir, path)
+}
+
+/// A task kind this build cannot run: `check-config` refuses it as `run` does, both exit 78
+/// (a unit's `ExecStartPre` must not pass what `Restart=on-failure` would then loop on).
+#[test]
+fn a_task_kind_run_refuses_fails_check_config_and_run_with_78() {
+    for kind in ["mvo", "orien3d"] {
+        let task = match kind {
+            "mvo" => "\n[[tasks]]\nkind = \"mvo\"\n[tasks.calibration]\ncamera = \"calibration/camera.toml\"\nantennas = \"calibration/antennas.toml\"\n",
+            _ => "\n[[tasks]]\nkind = \"orien3d\"\nparams = { arrays = [[\"E2801170000000000000000C\", \"E2801170000000000000000D\"]] }\n",
+        };
+        let (_dir, path) = with_task(task);
+        let out = check(&[path.as_os_str()]);
+        let stderr = text(&out.stderr);
+        assert_eq!(out.status.code(), Some(78), "{kind}: {stderr}");
+        assert!(stderr.contains(&format!("`{kind}` task is not implemented")), "{stderr}");
+        assert!(stderr.contains("tagsight.toml"), "{stderr}");
+        let run = Command::new(BIN)
+            .args(["run", "--config"])
+            .arg(&path)
+            .output()
+            .unwrap();
+        let stderr = text(&run.stderr);
+        assert_eq!(run.status.code(), Some(78), "{kind}: {stderr}");
+        assert!(stderr.contains(&format!("`{kind}` task is not implemented")), "{stderr}");
+    }
+}
+
+/// A calibration file that exists but holds garbage, or a file of another kind: `check-config`
+/// names it and exits 78, as `run` would.
+#[test]
+fn a_garbage_or_wrong_kind_calibration_file_exits_78_naming_it() {
+    for (file, content) in [
+        ("camera.toml", "garbage ]]] not toml".to_owned()),
+        (
+            "belt_plane.toml",
+            std::fs::read_to_string(shipped("calibration/antennas.toml")).unwrap(),
+        ),
+    ] {
+        let (dir, path) = broken("x", "x");
+        std::fs::write(dir.path().join("calibration").join(file), content).unwrap();
+        let out = check(&[path.as_os_str()]);
+        let stderr = text(&out.stderr);
+        assert_eq!(out.status.code(), Some(78), "{file}: {stderr}");
+        assert!(stderr.contains(file), "{file}: {stderr}");
+    }
+}

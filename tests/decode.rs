@@ -9,7 +9,7 @@ use serde_json::Value;
 
 #[test]
 fn decode_prints_45_reports_of_the_sllurp_stream() {
-    let path = shared("conformance/llrp/sllurp-ro-access-report-stream.bin");
+    let path = llrp_test_data("sllurp-ro-access-report-stream.bin");
     let out = tagsight(&["decode", path.to_str().unwrap()]);
     assert_success(&out, "tagsight decode");
     let lines = json_lines(&out);
@@ -149,7 +149,7 @@ fn decode_of_a_capture_header_then_noise_fails_cleanly() {
 
 #[test]
 fn decode_of_a_cut_stream_ends_with_a_truncation_line() {
-    let path = shared("conformance/llrp/sllurp-ro-access-report-stream.bin");
+    let path = llrp_test_data("sllurp-ro-access-report-stream.bin");
     let bytes = std::fs::read(path).unwrap();
     let (code, lines, _) = decode_bytes(&bytes[..1000]);
     assert_eq!(code, Some(0));

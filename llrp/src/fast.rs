@@ -561,7 +561,7 @@ mod tests {
     fn sllurp_stream_messages_decode_on_the_fast_path() {
         let data = include_bytes!(concat!(
             env!("CARGO_MANIFEST_DIR"),
-            "/../../shared/conformance/llrp/sllurp-ro-access-report-stream.bin"
+            "/tests/data/sllurp-ro-access-report-stream.bin"
         ));
         let (frames, err) = crate::framer::split_stream(data, 1 << 16);
         assert!(err.is_none());

@@ -1,4 +1,4 @@
-//! Bytes from real readers (`shared/conformance/llrp/`) decode, field by field, to the values
+//! Bytes from real readers (`llrp/tests/data/`) decode, field by field, to the values
 //! an independent decoder (the EdgeX LLRP device service) recorded beside them, and re-encode
 //! to the same bytes. The sllurp stream yields exactly 45 reads whatever the TCP chunking.
 
@@ -13,14 +13,15 @@ use proptest::prelude::*;
 use serde_json::Value;
 use tokio_util::codec::Decoder;
 
-fn shared(rel: &str) -> PathBuf {
+/// A file of `llrp/tests/data/` (sources and licences in its README).
+fn test_data(rel: &str) -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("../../shared/conformance/llrp")
+        .join("tests/data")
         .join(rel)
 }
 
 fn read(rel: &str) -> Vec<u8> {
-    std::fs::read(shared(rel)).unwrap_or_else(|e| panic!("{rel}: {e}"))
+    std::fs::read(test_data(rel)).unwrap_or_else(|e| panic!("{rel}: {e}"))
 }
 
 fn json(rel: &str) -> Value {
@@ -366,7 +367,7 @@ fn sllurp_stream_yields_45_reads_in_one_piece_and_byte_by_byte() {
         let reads = reads_of(&frames);
         assert_eq!(reads.len(), 45);
         // Each holds an EPC, antenna, peak RSSI, first-seen timestamp and tag-seen count
-        // (shared/conformance/llrp/README.md). The README says EPC-96, but one of the 45
+        // (llrp/tests/data/README.md). The README says EPC-96, but one of the 45
         // carries a 144-bit EPC as EPCData (TLV 241): the bytes win.
         let lens: Vec<usize> = reads.iter().map(|r| r.epc.as_bytes().len()).collect();
         assert_eq!(lens.iter().filter(|&&n| n == 12).count(), 44);

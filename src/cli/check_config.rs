@@ -26,10 +26,16 @@ pub struct CheckConfigArgs {
 /// Validates `args.file` and prints the summary (or the effective configuration).
 ///
 /// # Errors
-/// [`CliError::Config`] for a configuration that cannot be read or is not valid;
+/// [`CliError::Config`] for a configuration that cannot be read or is not valid,
+/// [`CliError::Setup`] for one whose tasks `run` would refuse;
 /// [`CliError::Output`] when stdout fails.
 pub fn run(args: &CheckConfigArgs) -> Result<(), CliError> {
     let config = Config::load(&args.file)?;
+    // What `run` would refuse, refused here too (task kinds, calibration files, parameters).
+    crate::daemon::app::check_tasks(&config).map_err(|source| CliError::Setup {
+        file: args.file.clone(),
+        source,
+    })?;
     let text = if args.effective {
         config
             .to_toml()

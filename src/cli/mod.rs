@@ -48,6 +48,16 @@ pub enum CliError {
     /// The scene file or an override is wrong (the message names the key).
     #[error("{0}")]
     Scene(String),
+    /// A task of a valid configuration cannot be set up: a kind this build lacks, calibration
+    /// files that are missing, wrong or disagree, parameters a task refuses. A configuration
+    /// error: exits with [`crate::config::EX_CONFIG`].
+    #[error("{file}: {source}")]
+    Setup {
+        /// The configuration file.
+        file: PathBuf,
+        /// What is wrong, naming the task.
+        source: crate::daemon::app::AppError,
+    },
     /// The daemon could not start or run (the message says which part).
     #[error("daemon: {0}")]
     Daemon(String),
@@ -148,7 +158,7 @@ impl CliError {
     /// configuration, 1 for everything else.
     pub fn exit_code(&self) -> u8 {
         match self {
-            CliError::Config(_) => crate::config::EX_CONFIG,
+            CliError::Config(_) | CliError::Setup { .. } => crate::config::EX_CONFIG,
             _ => 1,
         }
     }

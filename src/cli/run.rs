@@ -95,6 +95,13 @@ pub async fn run(args: RunArgs) -> Result<(), CliError> {
 /// # Errors
 /// See [`run`].
 pub async fn serve(cfg: Config, config_path: &Path, input: Input) -> Result<RunSummary, CliError> {
+    // Every task checked before anything (shared memory, sockets) exists: a configuration
+    // the daemon cannot run exits 78, as `check-config` does.
+    let setup = |source| CliError::Setup {
+        file: config_path.to_owned(),
+        source,
+    };
+    app::check_tasks(&cfg).map_err(setup)?;
     let mut shutdown = Shutdown::new().map_err(CliError::Signal)?;
     let mut hangup = hangup().map_err(CliError::Signal)?;
     let clock: Arc<dyn llrp::clock::Clock> = Arc::new(llrp::clock::SystemClock);
@@ -105,7 +112,7 @@ pub async fn serve(cfg: Config, config_path: &Path, input: Input) -> Result<RunS
     let tasks = app::task_specs(&cfg, |_| {
         Box::new(PublishSink::new(publish.clone(), lossless))
     })
-    .map_err(|e| CliError::Daemon(e.to_string()))?;
+    .map_err(setup)?;
     let graph = Graph::start(GraphSpec {
         delivery: if lossless {
             Delivery::Lossless
@@ -340,7 +347,11 @@ fn publish_settings(cfg: &Config) -> PublishSettings {
 /// its new settings; anything else takes effect at the next start (logged).
 fn reload(path: &Path, running: &Config, graph: &Graph) {
     notify::reloading(false);
-    match Config::load(path) {
+    match Config::load(path).map_err(|e| e.to_string()).and_then(|new| {
+        app::check_tasks(&new)
+            .map(|()| new)
+            .map_err(|e| format!("{}: {e}", path.display()))
+    }) {
         Err(e) => {
             tracing::error!(error = %e, "SIGHUP: the configuration is not valid; keeping the running one")
         }

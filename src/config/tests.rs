@@ -234,10 +234,10 @@ fn the_mapped_settings_build_a_rospec_the_emulated_r420_accepts() {
 
 #[test]
 fn the_expected_region_is_checked_against_a_real_r420() {
-    // GET_READER_CAPABILITIES_RESPONSE of a real R420 (FCC, shared/conformance).
+    // GET_READER_CAPABILITIES_RESPONSE of a real R420 (FCC, llrp/tests/data).
     let bytes = std::fs::read(concat!(
         env!("CARGO_MANIFEST_DIR"),
-        "/../shared/conformance/llrp/r420-edgex/GetReaderCapabilitiesResponse-000.bytes"
+        "/llrp/tests/data/r420-edgex/GetReaderCapabilitiesResponse-000.bytes"
     ))
     .unwrap();
     // The file is the message body: LLRPStatus, then the capabilities.

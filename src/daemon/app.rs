@@ -161,6 +161,26 @@ pub fn build_tasks(
     Ok(Tasks { specs, focus })
 }
 
+/// Checks that every task of `cfg` can be built as `run` builds it (its kind exists in this
+/// build, its calibration files load and agree, its parameters are accepted), without
+/// starting anything. `check-config`, `run` (before any shared memory exists) and SIGHUP use
+/// it, so that whatever the daemon would refuse, `check-config` refuses too.
+///
+/// # Errors
+/// As [`build_tasks`].
+pub fn check_tasks(cfg: &Config) -> Result<(), AppError> {
+    build_tasks(cfg, |_| Box::new(DiscardSink)).map(|_| ())
+}
+
+/// A sink that keeps nothing: the tasks [`check_tasks`] builds never run.
+struct DiscardSink;
+
+impl ResultSink for DiscardSink {
+    fn put(&mut self, _result: TaskResult) -> bool {
+        true
+    }
+}
+
 /// Whether any task needs camera frames (with pixels).
 pub fn needs_frames(cfg: &Config) -> bool {
     cfg.tasks.iter().any(|t| t.kind().needs_camera())

@@ -43,9 +43,10 @@ pub fn china_frequency_hz(channel_index: u64) -> u64 {
     920_625_000 + 250_000 * (channel_index - 1)
 }
 
-/// A path under `shared/` (beside the repository).
-pub fn shared(rel: &str) -> std::path::PathBuf {
-    Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/../shared")).join(rel)
+/// A file of the LLRP crate's test data (`llrp/tests/data/`, sources and licences in its
+/// README): bytes from real readers, kept in the repository.
+pub fn llrp_test_data(rel: &str) -> std::path::PathBuf {
+    Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/llrp/tests/data")).join(rel)
 }
 
 /// A `tagsight emulate` child process, killed on drop.

@@ -1,5 +1,5 @@
 //! What the emulated reader says about itself: the capabilities of the Impinj R420 in
-//! `shared/conformance/llrp/r420-edgex/` (vendor 25882, model 2001002, firmware 5.14.0.240,
+//! `llrp/tests/data/r420-edgex/` (vendor 25882, model 2001002, firmware 5.14.0.240,
 //! 4 antennas, its receive-sensitivity, power and mode tables), with the hop table of the
 //! region the emulator is set to: China 920–925 MHz (16 channels in sequence) or FCC (50
 //! channels in the pseudo-random order recovered from a real R420, see

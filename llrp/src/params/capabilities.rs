@@ -1234,11 +1234,11 @@ mod tests {
 
     const BYTES: &[u8] = include_bytes!(concat!(
         env!("CARGO_MANIFEST_DIR"),
-        "/../../shared/conformance/llrp/r420-edgex/GetReaderCapabilitiesResponse-000.bytes"
+        "/tests/data/r420-edgex/GetReaderCapabilitiesResponse-000.bytes"
     ));
     const JSON: &str = include_str!(concat!(
         env!("CARGO_MANIFEST_DIR"),
-        "/../../shared/conformance/llrp/r420-edgex/GetReaderCapabilitiesResponse-000.json"
+        "/tests/data/r420-edgex/GetReaderCapabilitiesResponse-000.json"
     ));
 
     fn decode(bytes: &[u8]) -> DecodeResult<(LlrpStatus, ReaderCapabilities)> {

@@ -862,7 +862,7 @@ mod tests {
     fn connection_close_event_from_a_real_r420_decodes() {
         let body = include_bytes!(concat!(
             env!("CARGO_MANIFEST_DIR"),
-            "/../../shared/conformance/llrp/r420-edgex/ReaderEventNotification-000.bytes"
+            "/tests/data/r420-edgex/ReaderEventNotification-000.bytes"
         ));
         let d = decode_param::<ReaderEventNotificationData>(body).unwrap();
         // Values from ReaderEventNotification-000.json.

@@ -1864,29 +1864,16 @@ pub(crate) mod strategies {
     }
 }
 
-/// Loading the conformance vectors in `shared/conformance/llrp/`.
+/// Loading the conformance vectors in `llrp/tests/data/` (sources and licences in its README).
 #[cfg(test)]
 pub(crate) mod testdata {
     use std::path::PathBuf;
 
-    /// Reads `shared/conformance/llrp/<name>`. `shared/` sits beside the repository
-    /// (`CARGO_MANIFEST_DIR/../../shared`); in a worktree nested one level deeper
-    /// (`/work/wt/<branch>`) it is found by walking further up. Panics when absent, so a
-    /// missing vector fails the test instead of skipping it.
+    /// Reads `llrp/tests/data/<name>`. Panics when absent, so a missing vector fails the test
+    /// instead of skipping it.
     pub(crate) fn conformance(name: &str) -> Vec<u8> {
-        let rel = format!("shared/conformance/llrp/{name}");
-        let direct = PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../../")).join(&rel);
-        let found = std::iter::once(direct)
-            .chain(
-                std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
-                    .ancestors()
-                    .map(|d| d.join(&rel)),
-            )
-            .find(|p| p.is_file());
-        match found {
-            Some(p) => std::fs::read(&p).unwrap_or_else(|e| panic!("{}: {e}", p.display())),
-            None => panic!("conformance file {rel} not found beside or above the repository"),
-        }
+        let p = PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data")).join(name);
+        std::fs::read(&p).unwrap_or_else(|e| panic!("{}: {e}", p.display()))
     }
 
     /// As [`conformance`], as text.
