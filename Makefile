@@ -168,4 +168,4 @@ experiments: deps
 	$(CARGO) build --release --locked --bin tagsight
 	mkdir -p $(EXPERIMENTS_OUT)
 	cp $(TARGET_DIR)/release/tagsight $(EXPERIMENTS_OUT)/tagsight
-	$(EXPERIMENTS_OUT)/tagsight experiment focus --out $(EXPERIMENTS_OUT) --doc docs/RESULTS.md
+	$(EXPERIMENTS_OUT)/tagsight experiment focus --config config/demo.toml --out $(EXPERIMENTS_OUT) --doc docs/RESULTS.md

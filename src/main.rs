@@ -45,8 +45,9 @@ enum Command {
     /// Print one JSON line per sample of one of the daemon's iceoryx2 services, until
     /// --count samples, --timeout, or SIGINT/SIGTERM.
     Subscribe(subscribe::SubscribeArgs),
-    /// Calibrate the camera (intrinsics) or the belt plane from checkerboard images; writes a
-    /// TOML file and prints a JSON summary.
+    /// Calibrate the camera (intrinsics) or the belt plane from checkerboard images, the
+    /// antenna positions from tape measurements (Eq. 3.36) or the hardware phase offsets from
+    /// a calibration session (Eq. 3.34-3.35); writes a TOML file and prints a JSON summary.
     Calibrate(calibrate::CalibrateArgs),
     /// Run a focus task over a simulated session and score it against the session's
     /// truth.json: ROC, localisation error, plots (DIR/report.json, roc.png, error_cdf.png).
@@ -81,7 +82,7 @@ fn main() -> ExitCode {
     match run(cli) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("tagsight: error: {e:#}");
+            eprintln!("tagsight: error: {}", tagsight::cli::error_text(&e));
             // A configuration error, wherever it is met, exits 78 (EX_CONFIG).
             ExitCode::from(tagsight::cli::exit_code(&e))
         }

@@ -180,7 +180,10 @@ fn a_task_kind_run_refuses_fails_check_config_and_run_with_78() {
         let out = check(&[path.as_os_str()]);
         let stderr = text(&out.stderr);
         assert_eq!(out.status.code(), Some(78), "{kind}: {stderr}");
-        assert!(stderr.contains(&format!("`{kind}` task is not implemented")), "{stderr}");
+        assert!(
+            stderr.contains(&format!("`{kind}` task is not implemented")),
+            "{stderr}"
+        );
         assert!(stderr.contains("tagsight.toml"), "{stderr}");
         let run = Command::new(BIN)
             .args(["run", "--config"])
@@ -189,7 +192,10 @@ fn a_task_kind_run_refuses_fails_check_config_and_run_with_78() {
             .unwrap();
         let stderr = text(&run.stderr);
         assert_eq!(run.status.code(), Some(78), "{kind}: {stderr}");
-        assert!(stderr.contains(&format!("`{kind}` task is not implemented")), "{stderr}");
+        assert!(
+            stderr.contains(&format!("`{kind}` task is not implemented")),
+            "{stderr}"
+        );
     }
 }
 

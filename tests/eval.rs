@@ -204,3 +204,46 @@ fn eval_refuses_what_it_cannot_evaluate_naming_why() {
         "nothing written when nothing was evaluated"
     );
 }
+
+/// A session whose scene has no tagged object in view (a cart session) is refused by `eval`
+/// and by `replay --config` with a focus task, saying why, before anything runs.
+#[test]
+fn a_cart_session_is_refused_by_eval_and_by_a_focus_replay() {
+    let tmp = tempfile::tempdir().unwrap();
+    let session = tmp.path().join("cart");
+    let out = tagsight(&[
+        "simulate",
+        "cart",
+        "--out",
+        session.to_str().unwrap(),
+        "--duration",
+        "1",
+    ]);
+    assert_success(&out, "simulate cart");
+    let demo = repo("config/demo.toml");
+    let out = tagsight(&[
+        "eval",
+        session.to_str().unwrap(),
+        "--config",
+        demo.to_str().unwrap(),
+        "--out",
+        tmp.path().join("ev").to_str().unwrap(),
+    ]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    assert!(err.contains("`cart`") && err.contains("mvo"), "{err}");
+    assert!(!tmp.path().join("ev/report.json").exists());
+    let out = tagsight(&[
+        "replay",
+        session.to_str().unwrap(),
+        "--config",
+        demo.to_str().unwrap(),
+    ]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    assert!(
+        err.contains("conveyor-focus") && err.contains("`cart`"),
+        "{err}"
+    );
+    assert!(out.stdout.is_empty(), "nothing replayed");
+}

@@ -36,8 +36,22 @@ fn bad_arguments_and_configurations_are_refused_before_any_session_is_made() {
     assert_eq!(code, Some(1), "{err}");
     assert!(err.contains("--duration"), "{err}");
     // No seeds.
-    let (code, err) = run(&["experiment", "focus", "--out", o, "--seeds", "0"]);
+    let (code, err) = run(&[
+        "experiment",
+        "focus",
+        "--out",
+        o,
+        "--seeds",
+        "0",
+        "--config",
+        demo,
+    ]);
     assert_eq!(code, Some(2), "{err}");
+    assert!(err.contains("--seeds"), "{err}");
+    // No configuration: required, nothing relative to the working directory assumed.
+    let (code, err) = run(&["experiment", "focus", "--out", o]);
+    assert_eq!(code, Some(2), "{err}");
+    assert!(err.contains("--config"), "{err}");
     // A bad configuration exits 78, as everywhere, naming the key.
     let bad = tmp.path().join("bad.toml");
     std::fs::write(&bad, "[reader]\nfoo = 1\n").unwrap();

@@ -25,17 +25,16 @@ use crate::eval::files::{read_truth, write_outputs};
 use crate::eval::{evaluate, EvalSettings, SegmentCounts};
 use crate::fusion::focus::Method;
 
-/// The configuration `--config` defaults to.
-pub const DEFAULT_CONFIG: &str = "config/demo.toml";
-
 /// Arguments of `tagsight eval`.
 #[derive(Debug, Clone, clap::Args)]
 pub struct EvalArgs {
     /// The session directory; it must hold a `truth.json` (`tagsight simulate` writes one).
     #[arg(value_name = "SESSION")]
     pub session: PathBuf,
-    /// The daemon configuration whose focus task is evaluated.
-    #[arg(long, value_name = "FILE", default_value = DEFAULT_CONFIG)]
+    /// The daemon configuration whose focus task is evaluated (required: no path relative to
+    /// where the binary runs is assumed; the repository's `config/demo.toml` describes the
+    /// simulated conveyor session).
+    #[arg(long, value_name = "FILE", required = true)]
     pub config: PathBuf,
     /// The focus task to evaluate, by name (default: the first focus task).
     #[arg(long, value_name = "NAME")]
@@ -106,6 +105,9 @@ pub fn run(args: &EvalArgs) -> Result<(), CliError> {
     let samples_n = params.samples_n as usize;
     cfg.tasks = vec![task.clone()];
     let truth = read_truth(&args.session).map_err(|e| CliError::Eval(e.to_string()))?;
+    let prefixes: Vec<String> = task.epcs.iter().map(|p| p.as_str().to_owned()).collect();
+    crate::eval::fit::check_fits_focus(&truth, &prefixes)
+        .map_err(|e| CliError::Eval(format!("{}: {e}", args.session.display())))?;
     tracing::info!(
         session = %args.session.display(), task = %task.name, %method,
         "replaying the session through the focus task"

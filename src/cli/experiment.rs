@@ -6,7 +6,7 @@
 //! `tagsight simulate` does), or reused when an earlier run finished it (`<name>.done` beside
 //! it). Each session is replayed once through a configuration holding every focus task that
 //! variant needs (one per method, N and top_k; built from `--config`'s first focus task,
-//! default `config/demo.toml`), and each task's results are evaluated against the truth
+//! e.g. `config/demo.toml`), and each task's results are evaluated against the truth
 //! ([`crate::eval::evaluate`]). Writes `DIR/results.json`, the five figures and
 //! `DIR/RESULTS.md`; with `--doc FILE`, the generated tables also replace the marked block of
 //! FILE and the figures are copied to `results/` beside it. Progress goes to stderr; one JSON
@@ -63,8 +63,9 @@ pub struct FocusExperimentArgs {
     /// Session length, seconds (overrides --quick's and the default's).
     #[arg(long, value_name = "S")]
     pub duration: Option<f64>,
-    /// The configuration whose first focus task (calibration, parameters) every task copies.
-    #[arg(long, value_name = "FILE", default_value = super::eval::DEFAULT_CONFIG)]
+    /// The configuration whose first focus task (calibration, parameters) every task copies
+    /// (required; the repository's `config/demo.toml` describes the simulated conveyor).
+    #[arg(long, value_name = "FILE", required = true)]
     pub config: PathBuf,
     /// Also write the tables into this markdown file (between its experiment marks) and copy
     /// the figures to `results/` beside it (e.g. docs/RESULTS.md).
@@ -196,9 +197,11 @@ fn run_focus(a: &FocusExperimentArgs) -> Result<(), CliError> {
                     ..EvalSettings::default()
                 };
                 let report = evaluate(&truth, &collected.results, &settings);
+                let shown =
+                    |v: Option<f64>| v.map_or_else(|| "none".to_owned(), |v| format!("{v:.3}"));
                 tracing::info!(
                     session = %name, task = %task.name,
-                    tpr = ?report.tpr_at_fpr_0_1, error = ?report.localization_error,
+                    tpr = %shown(report.tpr_at_fpr_0_1), error = %shown(report.localization_error),
                     positives = report.segments.positive, negatives = report.segments.negative,
                     "evaluated"
                 );

@@ -58,6 +58,9 @@ pub enum CliError {
         /// What is wrong, naming the task.
         source: crate::daemon::app::AppError,
     },
+    /// A session that does not fit the configuration's tasks (the message says why).
+    #[error("{0}")]
+    Unfit(String),
     /// The daemon could not start or run (the message says which part).
     #[error("daemon: {0}")]
     Daemon(String),
@@ -164,6 +167,21 @@ impl CliError {
     }
 }
 
+/// The message of an error that ended a command: the error and each cause in its chain,
+/// joined by ": ", leaving out a cause whose text the message already holds (most of our
+/// errors name their source in their own text, so `{:#}` would print an OS error twice).
+pub fn error_text(e: &anyhow::Error) -> String {
+    let mut out = e.to_string();
+    for cause in e.chain().skip(1) {
+        let text = cause.to_string();
+        if !out.contains(&text) {
+            out.push_str(": ");
+            out.push_str(&text);
+        }
+    }
+    out
+}
+
 /// The process exit status for an error that ended a command: 78 (`EX_CONFIG`) when a
 /// configuration error is behind it, wherever it was met (a [`CliError::Config`] or a bare
 /// [`crate::config::ConfigError`], also deep in a context chain), 1 otherwise.
@@ -201,6 +219,17 @@ mod tests {
         assert_eq!(exit_code(&bare), EX_CONFIG);
         let wrapped = anyhow::Error::from(CliError::Config(config_error())).context("run");
         assert_eq!(exit_code(&wrapped), EX_CONFIG);
+    }
+
+    #[test]
+    fn a_cause_already_in_the_message_is_printed_once() {
+        let once = anyhow::Error::from(config_error());
+        assert_eq!(error_text(&once), "x.toml: cannot read: gone");
+        let context = anyhow::Error::from(config_error()).context("starting the daemon");
+        assert_eq!(
+            error_text(&context),
+            "starting the daemon: x.toml: cannot read: gone"
+        );
     }
 
     #[test]

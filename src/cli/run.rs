@@ -291,6 +291,7 @@ pub async fn replay(
 ) -> Result<RunSummary, CliError> {
     let cfg = Config::load(config_path)?;
     let session = Session::open(dir)?;
+    refuse_unfit_session(dir, &cfg)?;
     let video = if no_video {
         VideoMode::Skip
     } else if app::needs_frames(&cfg) {
@@ -309,6 +310,30 @@ pub async fn replay(
         },
     )
     .await
+}
+
+/// A simulated session (one with a `truth.json`) whose scene has no tagged object in view for
+/// one of the configuration's focus tasks is refused before anything runs: replayed, it
+/// would publish identities of score 0 (a cart session through the conveyor's config).
+/// A recorded session has no truth and is not judged here.
+fn refuse_unfit_session(dir: &Path, cfg: &Config) -> Result<(), CliError> {
+    let focus: Vec<_> = cfg
+        .tasks
+        .iter()
+        .filter(|t| matches!(t.spec, crate::config::TaskSpec::Focus { .. }))
+        .collect();
+    if focus.is_empty() || !dir.join(crate::eval::files::TRUTH_FILE).exists() {
+        return Ok(());
+    }
+    let truth = crate::eval::files::read_truth(dir)
+        .map_err(|e| CliError::Unfit(format!("{}: {e}", dir.display())))?;
+    for t in focus {
+        let prefixes: Vec<String> = t.epcs.iter().map(|p| p.as_str().to_owned()).collect();
+        crate::eval::fit::check_fits_focus(&truth, &prefixes).map_err(|e| {
+            CliError::Unfit(format!("{}: task `{}` (focus): {e}", dir.display(), t.name))
+        })?;
+    }
+    Ok(())
 }
 
 /// Starts the V4L2 camera on its own thread, opening (and reopening, with backoff) the device
@@ -347,11 +372,13 @@ fn publish_settings(cfg: &Config) -> PublishSettings {
 /// its new settings; anything else takes effect at the next start (logged).
 fn reload(path: &Path, running: &Config, graph: &Graph) {
     notify::reloading(false);
-    match Config::load(path).map_err(|e| e.to_string()).and_then(|new| {
-        app::check_tasks(&new)
-            .map(|()| new)
-            .map_err(|e| format!("{}: {e}", path.display()))
-    }) {
+    match Config::load(path)
+        .map_err(|e| e.to_string())
+        .and_then(|new| {
+            app::check_tasks(&new)
+                .map(|()| new)
+                .map_err(|e| format!("{}: {e}", path.display()))
+        }) {
         Err(e) => {
             tracing::error!(error = %e, "SIGHUP: the configuration is not valid; keeping the running one")
         }

@@ -17,6 +17,7 @@
 pub mod decisions;
 pub mod experiment;
 pub mod files;
+pub mod fit;
 pub mod localization;
 pub mod plot;
 pub mod roc;
