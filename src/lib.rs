@@ -27,6 +27,7 @@
 //!   `replay`, `simulate`, `record`, `subscribe`, `run`, `check-config`, `calibrate`, `eval`): their arguments and
 //!   implementations. `src/main.rs` only parses and dispatches.
 
+pub mod bounded_read;
 pub mod cli;
 pub mod config;
 pub mod daemon;

@@ -173,3 +173,14 @@ fn decode_of_a_missing_file_fails_cleanly() {
         "{err}"
     );
 }
+
+/// A path whose length reads 0 (a device, a FIFO) is read through the size cap, not by its
+/// length: `/dev/zero` is refused as too large instead of growing without bound.
+#[test]
+fn an_endless_input_is_refused_at_the_size_cap() {
+    let out = tagsight(&["decode", "/dev/zero"]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    assert!(err.contains("/dev/zero"), "{err}");
+    assert!(out.stdout.is_empty());
+}

@@ -789,3 +789,64 @@ fn replaying_twice_gives_identical_output() {
     );
     assert!(v["video"].is_null());
 }
+
+/// One damaged packet record in the middle of the capture (its `incl_len` made 0xFFFFFFF0)
+/// loses that record only: `decode` and `replay` skip to the next plausible record and read
+/// on. `replay` says `"complete": false` with what was lost and exits 1 after its summary;
+/// `decode` prints an error line with the record's file offset and every later message.
+#[test]
+fn a_damaged_record_loses_only_itself_and_replay_says_the_data_is_incomplete() {
+    let rec = record(&[60]);
+    let mut recs = records(&rec.pcaps[0]);
+    let data: Vec<usize> = (0..recs.len())
+        .filter(|&i| payload_len(&recs[i]) > 0)
+        .collect();
+    // A quarter in: reading stopped there would lose about three quarters of the reads.
+    let victim = data[data.len() / 4];
+    recs[victim][8..12].copy_from_slice(&0xFFFF_FFF0u32.to_le_bytes());
+    let dir = session_dir(&join_records(&rec.pcaps[0], &recs));
+
+    let out = tagsight(&["replay", dir.path().to_str().unwrap()]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    assert!(err.contains("the capture lost data"), "{err}");
+    assert!(err.contains("damaged packet record"), "{err}");
+    let v: Value = serde_json::from_slice(&out.stdout).expect("the summary is still printed");
+    assert_eq!(v["complete"], false);
+    assert_eq!(v["rfid"]["corrupt_records"], 1);
+    assert!(!v["losses"].as_array().unwrap().is_empty());
+    // Only the reads that one TCP segment held are lost, not the rest of the capture.
+    let reads = v["reads"].as_u64().unwrap();
+    assert!(reads > 45 && reads < 60, "{reads} of 60 reads");
+
+    let pcap = dir.path().join("reader.pcap");
+    let out = tagsight(&["decode", pcap.to_str().unwrap()]);
+    assert_success(&out, "decode");
+    let lines = json_lines(&out);
+    assert!(
+        lines.iter().any(|l| l["error"]
+            .as_str()
+            .is_some_and(|e| e.contains("damaged packet record"))
+            && l["file_offset"].is_u64()),
+        "no damaged-record line"
+    );
+    let reports = lines
+        .iter()
+        .filter(|l| l["type"] == "RO_ACCESS_REPORT")
+        .count();
+    let whole = json_lines(&tagsight(&[
+        "decode",
+        session_dir(&rec.pcaps[0])
+            .path()
+            .join("reader.pcap")
+            .to_str()
+            .unwrap(),
+    ]))
+    .iter()
+    .filter(|l| l["type"] == "RO_ACCESS_REPORT")
+    .count();
+    assert!(
+        reports < whole && reports * 4 > whole * 3,
+        "{reports} of {whole} reports"
+    );
+}

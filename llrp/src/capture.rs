@@ -515,6 +515,85 @@ pub struct ReadStats {
     /// Byte offset of an incomplete final record, if the file was cut short
     /// (the packets before it are used).
     pub truncated_at: Option<usize>,
+    /// Damaged packet records in the middle of a classic pcap (a record header whose length
+    /// cannot be, e.g. `incl_len` 0xFFFFFFF0): each is skipped up to the next plausible record
+    /// ([`resync_pcap_record`]), and reading goes on. Their TCP bytes are then missing, which
+    /// the reassembly reports as a gap.
+    pub corrupt_records: Vec<CorruptRecord>,
+}
+
+/// A damaged stretch of a classic pcap that was skipped.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct CorruptRecord {
+    /// Byte offset of the bad record header in the file.
+    pub offset: usize,
+    /// Bytes skipped from there to the next plausible record (to the end of the file when
+    /// none was found).
+    pub skipped: usize,
+}
+
+/// How a classic pcap's records look, to tell a record header from packet bytes.
+#[derive(Debug, Clone, Copy)]
+pub struct RecordShape {
+    /// The file's byte order.
+    pub big_endian: bool,
+    /// The file header's snapshot length.
+    pub snaplen: u32,
+    /// Units of the sub-second field per second (10^6 or 10^9).
+    pub frac_per_s: u32,
+    /// The seconds field of the last good record: a resumed record must lie within a day of
+    /// it (a run of zero bytes in a packet is a "record" of length 0 at time 0).
+    pub last_ts_sec: u32,
+}
+
+/// Whether a classic pcap record header could start at `data[i..]`: a captured length of at
+/// least one byte, within the snapshot length and [`MAX_PACKET_BYTES`], no larger than the
+/// original length, a sub-second field below one second, a time within a day of the last good
+/// record, and the whole record inside `data`. Returns the record's total length (header
+/// included).
+fn plausible_pcap_record(data: &[u8], i: usize, shape: RecordShape) -> Option<usize> {
+    let RecordShape {
+        big_endian,
+        snaplen,
+        frac_per_s,
+        last_ts_sec,
+    } = shape;
+    let h = data.get(i..i.checked_add(16)?)?;
+    let word = |k: usize| -> Option<u32> {
+        let b: [u8; 4] = h.get(k..k + 4)?.try_into().ok()?;
+        Some(if big_endian {
+            u32::from_be_bytes(b)
+        } else {
+            u32::from_le_bytes(b)
+        })
+    };
+    let (sec, frac, incl, orig) = (word(0)?, word(4)?, word(8)?, word(12)?);
+    let max = snaplen.clamp(1, MAX_PACKET_BYTES as u32);
+    let ok = frac < frac_per_s
+        && (1..=max).contains(&incl)
+        && incl <= orig
+        && sec.abs_diff(last_ts_sec) <= 86_400;
+    let len = 16 + incl as usize;
+    (ok && i.checked_add(len)? <= data.len()).then_some(len)
+}
+
+/// The first offset at or after `from` where a classic pcap record can resume: a plausible
+/// record header ([`plausible_pcap_record`]) followed by two more plausible records, or by
+/// fewer that end exactly at the end of the data. `None` when there is none.
+pub fn resync_pcap_record(data: &[u8], from: usize, shape: RecordShape) -> Option<usize> {
+    let chain = |mut i: usize| {
+        for _ in 0..3 {
+            if i == data.len() {
+                return true;
+            }
+            match plausible_pcap_record(data, i, shape) {
+                Some(len) => i += len,
+                None => return false,
+            }
+        }
+        true
+    };
+    (from..data.len()).find(|&i| plausible_pcap_record(data, i, shape).is_some() && chain(i))
 }
 
 /// Result of [`read_tcp_capture`]: the streams and reading statistics.
@@ -548,22 +627,28 @@ pub fn read_tcp_streams(data: &[u8]) -> Result<Vec<TcpStream>, CaptureError> {
 ///
 /// # Errors
 /// [`CaptureError::File`] if the file cannot be read,
-/// [`CaptureError::TooLarge`] if it is larger than [`MAX_CAPTURE_BYTES`]
-/// (checked before reading), and every error of [`read_tcp_streams`].
+/// [`CaptureError::TooLarge`] if it holds more than [`MAX_CAPTURE_BYTES`]
+/// (read no further than one byte past that), and every error of [`read_tcp_streams`].
 pub fn read_tcp_streams_from_path(path: &Path) -> Result<Vec<TcpStream>, CaptureError> {
     let file_err = |source| CaptureError::File {
         path: path.to_path_buf(),
         source,
     };
-    let size = std::fs::metadata(path).map_err(file_err)?.len();
-    if size > MAX_CAPTURE_BYTES {
+    // Read through a cap, not by the file's length: a FIFO or a device reports length 0.
+    let file = std::fs::File::open(path).map_err(file_err)?;
+    let mut data = Vec::new();
+    std::io::Read::read_to_end(
+        &mut std::io::Read::take(file, MAX_CAPTURE_BYTES + 1),
+        &mut data,
+    )
+    .map_err(file_err)?;
+    if data.len() as u64 > MAX_CAPTURE_BYTES {
         return Err(CaptureError::TooLarge {
             what: "file size",
-            actual: size,
+            actual: data.len() as u64,
             limit: MAX_CAPTURE_BYTES,
         });
     }
-    let data = std::fs::read(path).map_err(file_err)?;
     read_tcp_streams(&data)
 }
 
@@ -612,15 +697,39 @@ fn read_classic(data: &[u8], asm: &mut Assembler) -> Result<(), CaptureError> {
     } else {
         1000
     };
+    let mut shape = RecordShape {
+        big_endian: header.endianness == Endianness::Big,
+        snaplen: header.snaplen,
+        frac_per_s: if frac_ns == 1 {
+            1_000_000_000
+        } else {
+            1_000_000
+        },
+        last_ts_sec: 0,
+    };
     while !rem.is_empty() {
         let offset = data.len() - rem.len();
         let (next, raw) = match parser.next_raw_packet(rem) {
             Ok(v) => v,
-            Err(PcapError::IncompleteBuffer) => {
-                asm.stats.truncated_at = Some(offset);
-                break;
-            }
             Err(e) => {
+                // A damaged record header with plausible records after it: skip to them and
+                // go on (the lost TCP bytes become a gap). Otherwise a record running past the
+                // end means the file was cut there.
+                let resumed = (rem.len() >= 16 && asm.stats.packets > 0)
+                    .then(|| resync_pcap_record(data, offset + 1, shape))
+                    .flatten();
+                if let Some(at) = resumed {
+                    asm.stats.corrupt_records.push(CorruptRecord {
+                        offset,
+                        skipped: at - offset,
+                    });
+                    rem = data.get(at..).unwrap_or(&[]);
+                    continue;
+                }
+                if matches!(e, PcapError::IncompleteBuffer) {
+                    asm.stats.truncated_at = Some(offset);
+                    break;
+                }
                 let packet = asm.stats.packets;
                 return Err(CaptureError::BadPacket {
                     packet,
@@ -630,6 +739,7 @@ fn read_classic(data: &[u8], asm: &mut Assembler) -> Result<(), CaptureError> {
             }
         };
         rem = next;
+        shape.last_ts_sec = raw.ts_sec;
         let packet = asm.next_packet()?;
         // Cannot overflow: < 2^32 * 10^9 + 2^32 * 1000 < 2^63.
         let ts_ns = i64::from(raw.ts_sec) * 1_000_000_000 + i64::from(raw.ts_frac) * frac_ns;
@@ -1659,6 +1769,35 @@ mod tests {
         let st = &read_tcp_streams(&classic(229, &pkts)).unwrap()[0];
         assert_eq!((st.client, st.server, st.gaps), (c, s, 0));
         assert_eq!(concat(&st.client_to_server), b"helloworld");
+    }
+
+    /// A record header in the middle whose captured length cannot be (0xFFFFFFF0): that record
+    /// is skipped to the next plausible one and every later packet is still read; the missing
+    /// TCP bytes are a gap, and nothing is called truncated.
+    #[test]
+    fn a_damaged_record_in_the_middle_is_skipped_and_reading_goes_on() {
+        let pkts = scenario(true, None);
+        let good = classic(1, &pkts);
+        let whole = read_tcp_capture(&good).unwrap();
+        // Record 7 carries bytes 1500..2000 of the client's message (seg(3) of the scenario):
+        // its offset is the file header, then seven records (16-byte header, Ethernet frame).
+        let third = 24 + pkts[..7].iter().map(|p| 16 + 14 + p.1.len()).sum::<usize>();
+        let mut bad = good.clone();
+        bad[third + 8..third + 12].copy_from_slice(&0xFFFF_FFF0u32.to_le_bytes());
+        let cap = read_tcp_capture(&bad).unwrap();
+        assert_eq!(cap.stats.truncated_at, None);
+        assert_eq!(cap.stats.corrupt_records.len(), 1, "{:?}", cap.stats);
+        assert_eq!(cap.stats.corrupt_records[0].offset, third);
+        assert_eq!(cap.stats.packets, whole.stats.packets - 1);
+        assert_eq!(whole.streams[0].gaps, 0);
+        assert_eq!(
+            cap.streams[0].gaps, 1,
+            "the skipped packet's bytes are a gap"
+        );
+        // A cut at the end stays a truncation, not a damaged record.
+        let cut = read_tcp_capture(&good[..good.len() - 5]).unwrap();
+        assert!(cut.stats.corrupt_records.is_empty());
+        assert!(cut.stats.truncated_at.is_some());
     }
 
     #[test]

@@ -20,10 +20,11 @@
 //! offset counted from the message's first byte, the path of enclosing parameters), with
 //! `"stream_offset"` (where the message starts among the bytes captured in its direction),
 //! `"type"` and `"id"` to find it, and decoding goes on with the next message. A header that
-//! cannot start a message ends that byte stream with such a line (`offset` then counts from
-//! the bad header); a message cut short by the end of the data or a capture gap, and each gap,
-//! also get an error line. The command succeeds whenever the file could be read, whatever its
-//! content.
+//! cannot start a message gets such a line (`offset` then counts from the bad header) and
+//! decoding resumes at the next plausible header; a message cut short by the end of the data
+//! or a capture gap, each gap, and each damaged packet record of a pcap (`"file_offset"`,
+//! skipped to the next plausible record) also get an error line. The command succeeds whenever
+//! the file could be read, whatever its content.
 
 use std::io::{self, BufWriter, Write};
 use std::path::{Path, PathBuf};
@@ -73,15 +74,13 @@ fn read_input(path: &Path) -> Result<Vec<u8>, CliError> {
         path: path.to_path_buf(),
         error,
     };
-    let size = std::fs::metadata(path).map_err(read_err)?.len();
-    if size > MAX_CAPTURE_BYTES {
-        return Err(CliError::TooLarge {
+    crate::bounded_read::read_capped(path, MAX_CAPTURE_BYTES)
+        .map_err(read_err)?
+        .map_err(|t| CliError::TooLarge {
             path: path.to_path_buf(),
-            size,
+            size: t.size,
             limit: MAX_CAPTURE_BYTES,
-        });
-    }
-    std::fs::read(path).map_err(read_err)
+        })
 }
 
 /// What can stop [`decode`].
@@ -333,6 +332,18 @@ fn decode_capture<W: Write>(data: &[u8], out: &mut W) -> Result<(), Failure> {
     );
     if let Some(at) = st.truncated_at {
         tracing::warn!(offset = at, "capture ends in the middle of a packet record");
+    }
+    // Damaged records were skipped to the next plausible one: each gets a line of its own
+    // (before the messages; the TCP bytes they held show as gaps in their stream).
+    for c in &st.corrupt_records {
+        let line = serde_json::json!({
+            "error": format!(
+                "damaged packet record: skipped {} bytes to the next plausible record",
+                c.skipped
+            ),
+            "file_offset": c.offset,
+        });
+        writeln!(out, "{line}").map_err(Failure::Output)?;
     }
     for (i, s) in cap.streams.iter().enumerate() {
         let sides = stream::sides(s);

@@ -58,6 +58,15 @@ pub enum CliError {
         /// What is wrong, naming the task.
         source: crate::daemon::app::AppError,
     },
+    /// A capture that lost data: what was read was delivered (and summarised), the rest is
+    /// named here. Exit status 1.
+    #[error("{}: the capture lost data: {losses}; the summary on stdout covers what was replayed", file.display())]
+    Incomplete {
+        /// The session directory.
+        file: PathBuf,
+        /// What was lost.
+        losses: String,
+    },
     /// A session that does not fit the configuration's tasks (the message says why).
     #[error("{0}")]
     Unfit(String),

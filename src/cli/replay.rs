@@ -101,8 +101,12 @@ pub struct VideoSummary {
 pub struct Summary {
     /// The session directory.
     pub session: PathBuf,
-    /// False when a signal stopped the replay early.
+    /// False when a signal stopped the replay early or the capture lost data (`losses`).
     pub complete: bool,
+    /// What the capture lost (damaged records, gaps, bad headers, undecodable reports, a cut
+    /// final record); empty when nothing was. Anything here makes the command exit 1 after
+    /// printing the summary.
+    pub losses: Vec<String>,
     /// The session's manifest.
     pub manifest: Manifest,
     /// Tag reads replayed.
@@ -164,7 +168,8 @@ pub fn summarize(
     };
     Ok(Summary {
         session: session.dir().to_path_buf(),
-        complete: !samples.was_stopped(),
+        complete: !samples.was_stopped() && session.rfid_stats().losses().is_empty(),
+        losses: session.rfid_stats().losses(),
         manifest: session.manifest().clone(),
         reads,
         frames,
@@ -263,7 +268,15 @@ pub async fn run(args: ReplayArgs) -> Result<(), CliError> {
         // Cancelled: the runtime is shutting down.
         Err(_) => return Err(CliError::Interrupted),
     };
-    print_json(&summary)
+    print_json(&summary)?;
+    if summary.losses.is_empty() {
+        Ok(())
+    } else {
+        Err(CliError::Incomplete {
+            file: summary.session.clone(),
+            losses: summary.losses.join("; "),
+        })
+    }
 }
 
 /// Prints `value` as pretty JSON on stdout (a consumer that went away ends quietly).

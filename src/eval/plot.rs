@@ -89,11 +89,9 @@ fn ensure_font() -> Result<(), PlotError> {
 }
 
 fn load_font(path: &Path) -> Result<Vec<u8>, String> {
-    let meta = std::fs::metadata(path).map_err(|e| e.to_string())?;
-    if meta.len() > MAX_FONT_BYTES {
-        return Err(format!("{} bytes is over {MAX_FONT_BYTES}", meta.len()));
-    }
-    std::fs::read(path).map_err(|e| e.to_string())
+    crate::bounded_read::read_capped(path, MAX_FONT_BYTES)
+        .map_err(|e| e.to_string())?
+        .map_err(|t| format!("{} bytes is over {MAX_FONT_BYTES}", t.size))
 }
 
 fn draw_err(path: &Path) -> impl Fn(String) -> PlotError + '_ {

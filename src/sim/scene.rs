@@ -44,6 +44,8 @@ pub const SHIPPED: &[(&str, &str)] = &[
 
 /// Largest coordinate accepted anywhere in a scene, metres: keeps arithmetic finite.
 const MAX_COORD_M: f64 = 1.0e3;
+/// The largest scene file read (the shipped ones are under 20 kB).
+const MAX_SCENE_BYTES: u64 = 4 << 20;
 /// Longest scene accepted, seconds (an hour of 240 fps video is 864,000 frames).
 const MAX_DURATION_S: f64 = 3600.0;
 /// Step of the centred difference used for velocities of rotating objects, seconds.
@@ -750,10 +752,13 @@ impl Scene {
     ) -> Result<Scene, SceneError> {
         let path = path.as_ref();
         let file = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|source| SceneError::Io {
-            file: file.clone(),
-            source,
-        })?;
+        let text =
+            crate::bounded_read::read_text_capped(path, MAX_SCENE_BYTES).map_err(|source| {
+                SceneError::Io {
+                    file: file.clone(),
+                    source,
+                }
+            })?;
         Self::from_toml_str_with_overrides(&text, &file, overrides)
     }
 

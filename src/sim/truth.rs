@@ -13,6 +13,10 @@ use super::camera::Camera;
 use super::scene::{cuboid_corners, Carrier, Scene, TagKind};
 use super::world::Cuboid;
 
+/// The largest `truth.json` read: 1 GiB, the same cap as a session's capture
+/// (`llrp::capture::MAX_CAPTURE_BYTES`).
+pub const MAX_TRUTH_BYTES: u64 = 1 << 30;
+
 /// Version of the `truth.json` layout this code writes.
 pub const TRUTH_FORMAT_VERSION: u32 = 1;
 
@@ -343,10 +347,13 @@ impl Truth {
     pub fn read(path: impl AsRef<Path>) -> Result<Truth, TruthError> {
         let path = path.as_ref();
         let file = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|source| TruthError::Io {
-            file: file.clone(),
-            source,
-        })?;
+        let text =
+            crate::bounded_read::read_text_capped(path, MAX_TRUTH_BYTES).map_err(|source| {
+                TruthError::Io {
+                    file: file.clone(),
+                    source,
+                }
+            })?;
         Truth::from_json(&text).map_err(|source| TruthError::Json { file, source })
     }
 }

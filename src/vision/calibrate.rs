@@ -364,15 +364,13 @@ fn read_capped(path: &Path, limit: u64) -> Result<Vec<u8>, CalibrationError> {
         path: path.to_path_buf(),
         source,
     };
-    let meta = std::fs::metadata(path).map_err(read)?;
-    if meta.len() > limit {
-        return Err(CalibrationError::TooLarge {
+    crate::bounded_read::read_capped(path, limit)
+        .map_err(read)?
+        .map_err(|t| CalibrationError::TooLarge {
             path: path.to_path_buf(),
-            size: meta.len(),
+            size: t.size,
             limit,
-        });
-    }
-    std::fs::read(path).map_err(read)
+        })
 }
 
 /// The reprojection error of one view.

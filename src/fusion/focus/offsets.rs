@@ -164,14 +164,15 @@ impl PhaseOffsetTable {
             path: path.to_path_buf(),
             source,
         };
-        let len = std::fs::metadata(path).map_err(io)?.len();
-        if len > MAX_OFFSET_FILE_BYTES {
-            return Err(OffsetTableError::Invalid(format!(
-                "{}: {len} bytes, larger than the {MAX_OFFSET_FILE_BYTES} a table may be",
-                path.display()
-            )));
-        }
-        let bytes = std::fs::read(path).map_err(io)?;
+        let bytes = crate::bounded_read::read_capped(path, MAX_OFFSET_FILE_BYTES)
+            .map_err(io)?
+            .map_err(|t| {
+                OffsetTableError::Invalid(format!(
+                    "{}: {} bytes, larger than the {MAX_OFFSET_FILE_BYTES} a table may be",
+                    path.display(),
+                    t.size
+                ))
+            })?;
         let text = String::from_utf8(bytes).map_err(|_| {
             OffsetTableError::Invalid(format!("{}: not UTF-8 text", path.display()))
         })?;

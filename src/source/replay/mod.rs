@@ -304,15 +304,13 @@ fn read_text(path: &Path, limit: u64) -> Result<String, ReplayError> {
         path: path.to_path_buf(),
         error,
     };
-    let size = std::fs::metadata(path).map_err(io)?.len();
-    if size > limit {
-        return Err(ReplayError::TooLarge {
+    let bytes = crate::bounded_read::read_capped(path, limit)
+        .map_err(io)?
+        .map_err(|t| ReplayError::TooLarge {
             path: path.to_path_buf(),
-            size,
+            size: t.size,
             limit,
-        });
-    }
-    let bytes = std::fs::read(path).map_err(io)?;
+        })?;
     String::from_utf8(bytes).map_err(|e| {
         io(std::io::Error::new(
             std::io::ErrorKind::InvalidData,

@@ -125,8 +125,14 @@ pub struct RfidStats {
     pub skipped_bytes: u64,
     /// Messages cut short by a gap or by the end of the capture.
     pub cut_messages: u64,
-    /// Directions whose framing was lost at a bad header (the rest of them skipped).
+    /// Headers that could not start a message (a bad version or length field): the bytes to
+    /// the next plausible header were skipped, and framing resumed there.
     pub framing_lost: u64,
+    /// Damaged packet records of the capture file, skipped to the next plausible record
+    /// (their TCP bytes then count among the gaps).
+    pub corrupt_records: u64,
+    /// Bytes of the capture file skipped with them.
+    pub corrupt_record_bytes: u64,
     /// Reads without FirstSeenTimestampUTC (placed at their arrival time).
     pub reads_without_first_seen: u64,
     /// Reads whose frequency could not be found (no hop table, or a channel outside it).
@@ -142,6 +148,30 @@ pub struct RfidStats {
 }
 
 impl RfidStats {
+    /// What the capture lost, one phrase per kind of loss; empty when every byte of every
+    /// LLRP connection was read and decoded.
+    pub fn losses(&self) -> Vec<String> {
+        let mut out = Vec::new();
+        let mut say = |n: u64, what: &str| {
+            if n > 0 {
+                out.push(format!("{n} {what}"));
+            }
+        };
+        say(self.corrupt_records, "damaged packet record(s) skipped");
+        say(self.gaps, "capture gap(s)");
+        say(self.cut_messages, "message(s) cut short");
+        say(self.framing_lost, "bad message header(s) skipped");
+        say(self.undecodable_reports, "undecodable RO_ACCESS_REPORT(s)");
+        say(self.skipped_bytes, "LLRP byte(s) skipped");
+        if let Some(at) = self.truncated_at {
+            out.push(format!(
+                "the file ends inside a packet record at byte {at} ({} bytes lost)",
+                self.truncated_bytes
+            ));
+        }
+        out
+    }
+
     /// Logs and keeps the first [`MAX_PROBLEMS`] problems; later ones are only logged at
     /// debug level (the counters still count them).
     fn problem(&mut self, p: Problem) {
@@ -187,15 +217,13 @@ pub fn read_capture_file(path: &Path) -> Result<RfidCapture, ReplayError> {
         path: path.to_path_buf(),
         error,
     };
-    let size = std::fs::metadata(path).map_err(io)?.len();
-    if size > MAX_CAPTURE_BYTES {
-        return Err(ReplayError::TooLarge {
+    let data = crate::bounded_read::read_capped(path, MAX_CAPTURE_BYTES)
+        .map_err(io)?
+        .map_err(|t| ReplayError::TooLarge {
             path: path.to_path_buf(),
-            size,
+            size: t.size,
             limit: MAX_CAPTURE_BYTES,
-        });
-    }
-    let data = std::fs::read(path).map_err(io)?;
+        })?;
     decode_capture(&data).map_err(|error| ReplayError::Capture {
         path: path.to_path_buf(),
         error,
@@ -216,8 +244,22 @@ pub fn decode_capture(data: &[u8]) -> Result<RfidCapture, llrp::capture::Capture
             .stats
             .truncated_at
             .map_or(0, |at| data.len().saturating_sub(at) as u64),
+        corrupt_records: cap.stats.corrupt_records.len() as u64,
+        corrupt_record_bytes: cap
+            .stats
+            .corrupt_records
+            .iter()
+            .map(|c| c.skipped as u64)
+            .sum(),
         ..RfidStats::default()
     };
+    for c in &cap.stats.corrupt_records {
+        tracing::warn!(
+            offset = c.offset,
+            skipped = c.skipped,
+            "damaged packet record in the capture; skipped to the next plausible record"
+        );
+    }
     if let Some(at) = cap.stats.truncated_at {
         tracing::warn!(
             offset = at,
@@ -308,7 +350,7 @@ fn losses(
                     )
                 } else {
                     stats.framing_lost += 1;
-                    format!("framing lost at a header that cannot start a message ({lost} bytes skipped to the end): {why}")
+                    format!("a header that cannot start a message ({lost} bytes skipped to the next plausible header): {why}")
                 };
                 stats.problem(Problem {
                     connection: index,

@@ -11,8 +11,9 @@
 //!   ([`split_stream`]); a segment that starts after a gap is first resynchronised at the next
 //!   plausible message header ([`resync`]) and the bytes skipped are reported ([`Event::Gap`]).
 //! - A message cut short (by a gap or by the end of the capture) loses only itself: framing
-//!   resumes at the next gap. Any other header that cannot start a message loses the rest of
-//!   the direction ([`Event::Broken`] with `cut == false`).
+//!   resumes at the next gap. Any other header that cannot start a message (a bad version or
+//!   length field) loses the bytes up to the next plausible message header after it, where
+//!   framing resumes ([`resync`]; [`Event::Broken`] with `cut == false`, `lost` bytes).
 //! - A message is stamped with the capture time of the packet that completed it ([`Event`]'s
 //!   `ts_ns`); offsets count the bytes captured in that direction, from 0.
 
@@ -56,11 +57,11 @@ pub enum Event {
         /// Why: a truncated message, a bad version or length field.
         error: FrameError,
         /// True for a message cut short by a gap or the end of the data: framing resumes after
-        /// the next gap. False for a header that cannot start a message: the rest of the
-        /// direction is lost.
+        /// the next gap. False for a header that cannot start a message: framing resumes at
+        /// the next plausible header of the segment (or after the next gap, if none).
         cut: bool,
-        /// Bytes lost from `offset` on: to the end of the segment when `cut`, to the end of
-        /// the direction otherwise.
+        /// Bytes lost from `offset` on: to the end of the segment when `cut`, to the next
+        /// plausible header (or the end of the segment) otherwise.
         lost: usize,
         /// Capture time of the packet holding the byte at `offset`.
         ts_ns: Timestamp,
@@ -112,13 +113,12 @@ pub fn sides(s: &TcpStream) -> Sides<'_> {
 /// capture times 0.
 pub fn walk_bytes(data: &[u8]) -> Vec<Event> {
     let mut events = Vec::new();
-    walk_segment(data, 0, &[], data.len(), &mut events);
+    walk_segment(data, 0, &[], &mut events);
     events
 }
 
 /// Frames one direction of a reassembled connection (see the module docs).
 pub fn walk_chunks(chunks: &[Chunk]) -> Vec<Event> {
-    let total: usize = chunks.iter().map(|c| c.data.len()).sum();
     let mut events = Vec::new();
     let mut base = 0;
     let mut start = 0;
@@ -157,10 +157,7 @@ pub fn walk_chunks(chunks: &[Chunk]) -> Vec<Event> {
             .filter(|&&(e, _)| e > skip)
             .map(|&(e, ts)| (e - skip, ts))
             .collect();
-        let remaining = total.saturating_sub(seg_base + skip);
-        if !walk_segment(rest, seg_base + skip, &shifted, remaining, &mut events) {
-            break; // the framing is lost: this direction ends here
-        }
+        walk_segment(rest, seg_base + skip, &shifted, &mut events);
     }
     events
 }
@@ -182,50 +179,52 @@ impl Clock<'_> {
     }
 }
 
-/// Frames one contiguous segment starting at direction offset `base`, pushing its events.
-/// `remaining` is the number of bytes from `base` to the end of the direction. Returns false
-/// when it ended on a header that cannot start a message (the direction is lost), true
-/// otherwise (including a message cut short at the end).
-fn walk_segment(
-    data: &[u8],
-    base: usize,
-    ends: &[(usize, Timestamp)],
-    remaining: usize,
-    events: &mut Vec<Event>,
-) -> bool {
+/// Frames one contiguous segment starting at direction offset `base`, pushing its events: a
+/// message cut short at the end loses the rest of the segment; a header that cannot start a
+/// message loses the bytes up to the next plausible header ([`resync`]), where framing
+/// resumes.
+fn walk_segment(data: &[u8], base: usize, ends: &[(usize, Timestamp)], events: &mut Vec<Event>) {
     let clock = Clock { ends };
-    let (frames, err) = split_stream(data, DEFAULT_MAX_MESSAGE_LEN);
-    let mut at = 0;
-    for frame in frames {
-        let end = at + frame.bytes.len();
-        events.push(Event::Message {
-            frame,
-            offset: base + at,
-            ts_ns: clock.at(end),
+    let mut pos = 0;
+    while pos < data.len() {
+        let (frames, err) = split_stream(data.get(pos..).unwrap_or(&[]), DEFAULT_MAX_MESSAGE_LEN);
+        let mut at = pos;
+        for frame in frames {
+            let end = at + frame.bytes.len();
+            events.push(Event::Message {
+                frame,
+                offset: base + at,
+                ts_ns: clock.at(end),
+            });
+            at = end;
+        }
+        let Some((rel, error)) = err else {
+            return;
+        };
+        let off = pos + rel;
+        // A message cut short (by the end of the capture or a gap) loses only itself. Any
+        // other bad header loses the bytes to the next plausible header. split_stream works in
+        // memory and cannot meet an I/O error; should it ever, it is treated as a bad header.
+        let cut = matches!(&error, FrameError::BadHeader(e)
+            if matches!(e.kind, DecodeErrorKind::Truncated { .. }));
+        let resume = if cut {
+            None
+        } else {
+            data.get(off + 1..).and_then(resync).map(|r| off + 1 + r)
+        };
+        let lost = resume.unwrap_or(data.len()) - off;
+        events.push(Event::Broken {
+            offset: base + off,
+            error,
+            cut,
+            lost,
+            ts_ns: clock.at(off + 1),
         });
-        at = end;
+        match resume {
+            Some(next) => pos = next,
+            None => return,
+        }
     }
-    let Some((off, error)) = err else {
-        return true;
-    };
-    // A message cut short (by the end of the capture or a gap) loses only itself; any other
-    // bad header loses the framing. split_stream works in memory and cannot meet an I/O error;
-    // should it ever, the framing is lost too.
-    let cut = matches!(&error, FrameError::BadHeader(e)
-        if matches!(e.kind, DecodeErrorKind::Truncated { .. }));
-    let lost = if cut {
-        data.len().saturating_sub(off)
-    } else {
-        remaining.saturating_sub(off)
-    };
-    events.push(Event::Broken {
-        offset: base + off,
-        error,
-        cut,
-        lost,
-        ts_ns: clock.at(off + 1),
-    });
-    cut
 }
 
 /// The length of the message whose header could start at `data[i..]`: reserved bits zero,
@@ -314,21 +313,49 @@ mod tests {
     }
 
     #[test]
-    fn a_bad_header_loses_the_rest_of_the_direction() {
-        let mut data = Message::new(6, MessageBody::Keepalive).encode();
+    fn a_bad_header_loses_the_bytes_to_the_next_header_and_framing_resumes() {
+        let k = |id| Message::new(id, MessageBody::Keepalive).encode();
+        let mut data = k(6);
         data.extend([0xff; 12]);
+        data.extend(k(7));
+        data.extend(k(8));
         let chunks = [chunk(5, data, false), chunk(6, vec![0; 8], true)];
         let ev = walk_chunks(&chunks);
-        assert_eq!(ev.len(), 2, "{ev:?}");
-        match &ev[1] {
-            Event::Broken {
-                offset, cut, lost, ..
-            } => {
-                assert_eq!(*offset, 10);
-                assert!(!cut);
-                assert_eq!(*lost, 20, "12 bad bytes and the 8 after the gap");
-            }
-            other => panic!("{other:?}"),
-        }
+        let kinds: Vec<String> = ev
+            .iter()
+            .map(|e| match e {
+                Event::Message { frame, offset, .. } => format!("K{}@{offset}", frame.header.id),
+                Event::Gap { skipped, found, .. } => format!("gap{skipped}{found}"),
+                Event::Broken {
+                    offset, cut, lost, ..
+                } => format!("broken@{offset}:{cut}:{lost}"),
+            })
+            .collect();
+        assert_eq!(
+            kinds,
+            ["K6@0", "broken@10:false:12", "K7@22", "K8@32", "gap8false"],
+            "the 12 bad bytes lost, the messages after them kept"
+        );
+        // With no header after the bad one, the rest of the segment is lost, and no more.
+        let mut data = k(6);
+        data.extend([0xff; 12]);
+        let chunks = [chunk(5, data, false), chunk(6, k(9), true)];
+        let ev = walk_chunks(&chunks);
+        assert!(
+            matches!(
+                ev[1],
+                Event::Broken {
+                    offset: 10,
+                    cut: false,
+                    lost: 12,
+                    ..
+                }
+            ),
+            "{ev:?}"
+        );
+        assert!(
+            matches!(&ev[3], Event::Message { frame, .. } if frame.header.id == 9),
+            "{ev:?}"
+        );
     }
 }

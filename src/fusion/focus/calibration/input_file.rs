@@ -49,16 +49,17 @@ pub fn read_text(path: &Path) -> Result<String, InputFileError> {
         path: path.to_path_buf(),
         source,
     };
-    let len = std::fs::metadata(path).map_err(io)?.len();
-    if len > MAX_INPUT_FILE_BYTES {
-        return Err(InputFileError::invalid(
-            path,
-            vec![format!(
-                "{len} bytes: larger than the {MAX_INPUT_FILE_BYTES} an input file may be"
-            )],
-        ));
-    }
-    let bytes = std::fs::read(path).map_err(io)?;
+    let bytes = crate::bounded_read::read_capped(path, MAX_INPUT_FILE_BYTES)
+        .map_err(io)?
+        .map_err(|t| {
+            InputFileError::invalid(
+                path,
+                vec![format!(
+                    "{} bytes: larger than the {MAX_INPUT_FILE_BYTES} an input file may be",
+                    t.size
+                )],
+            )
+        })?;
     String::from_utf8(bytes)
         .map_err(|_| InputFileError::invalid(path, vec!["not UTF-8 text".into()]))
 }
