@@ -907,3 +907,30 @@ fn tagsight_subscribe_times_out_with_an_error_when_count_is_not_reached() {
         "{err}"
     );
 }
+
+/// SIGCONT (after Ctrl-Z and `fg`) cuts `subscribe`'s sleep short but is no stop: it keeps
+/// waiting. SIGTERM with fewer than `--count` samples is an error (exit 1) that says how many
+/// came, not a success.
+#[test]
+fn subscribe_survives_sigcont_and_a_short_count_stopped_by_a_signal_is_an_error() {
+    let prefix = format!("tagsight-test-sigcont-{}/", std::process::id());
+    let mut child = Command::new(common::BIN)
+        .args(["subscribe", "status", "--prefix", &prefix, "--count", "3"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("subscribe");
+    std::thread::sleep(Duration::from_millis(400));
+    common::send_signal(child.id(), "CONT");
+    std::thread::sleep(Duration::from_millis(600));
+    assert!(
+        child.try_wait().unwrap().is_none(),
+        "subscribe ended on SIGCONT"
+    );
+    common::send_signal(child.id(), "TERM");
+    let out = child.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    assert!(err.contains("0 of 3 samples"), "{err}");
+    assert!(services_named(&prefix).is_empty());
+}

@@ -7,6 +7,7 @@ mod common;
 use std::path::Path;
 use std::process::Command;
 
+use common::{assert_success, tagsight};
 use tagsight::sim::scene::Scene;
 use tagsight::source::replay::Session;
 
@@ -166,4 +167,43 @@ fn a_bad_scene_or_override_fails_naming_the_key() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("zoom") && err.contains("bad.toml"), "{err}");
     assert_ne!(out.status.code(), Some(101), "no panic");
+}
+
+/// `simulate --out DIR` never silently writes over a session: a simulated one needs `--force`,
+/// a recorded one (manifest `origin = "recorded"`) is refused even with it. It says on stderr
+/// how long the session will be when `--duration` is not given.
+#[test]
+fn simulate_refuses_to_overwrite_a_session_without_force_and_a_recorded_one_always() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("s");
+    let d = dir.to_str().unwrap();
+    let args = ["simulate", "conveyor", "--out", d, "--duration", "0.2"];
+    let first = tagsight(&args);
+    assert_success(&first, "simulate");
+    let again = tagsight(&args);
+    let err = String::from_utf8_lossy(&again.stderr);
+    assert_eq!(again.status.code(), Some(1), "{err}");
+    assert!(err.contains("--force"), "{err}");
+    let mut forced = args.to_vec();
+    forced.push("--force");
+    assert_success(&tagsight(&forced), "simulate --force");
+    let manifest = dir.join("manifest.toml");
+    let text = std::fs::read_to_string(&manifest).unwrap();
+    std::fs::write(&manifest, format!("origin = \"recorded\"\n{text}")).unwrap();
+    let out = tagsight(&forced);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    assert!(err.contains("recorded"), "{err}");
+    // Without --duration it says how long it will be.
+    let out = tagsight(&[
+        "simulate",
+        "conveyor",
+        "--out",
+        tmp.path().join("t").to_str().unwrap(),
+        "--set",
+        "duration_s=0.2",
+    ]);
+    assert_success(&out, "simulate");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("0.2 s (the scene's duration_s"), "{err}");
 }

@@ -154,6 +154,16 @@ pub enum CliError {
         /// `--timeout`.
         secs: f64,
     },
+    /// `subscribe --count N` was stopped by SIGINT/SIGTERM with fewer than N samples.
+    #[error("{service}: stopped by a signal after {received} of {wanted} samples")]
+    SubscribeStopped {
+        /// The full service name.
+        service: String,
+        /// Samples received.
+        received: u64,
+        /// `--count`.
+        wanted: u64,
+    },
     /// `tagsight eval` could not evaluate (the message names the task, session or file).
     #[error("eval: {0}")]
     Eval(String),

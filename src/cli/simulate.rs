@@ -29,6 +29,45 @@ pub struct SimulateArgs {
     /// Override a scene key by its dotted path, e.g. world.belt.speed_mps=0.25 (repeatable).
     #[arg(long = "set", value_name = "KEY=VALUE")]
     pub set: Vec<String>,
+    /// Overwrite a simulated session already in DIR (a recorded one is never overwritten).
+    #[arg(long)]
+    pub force: bool,
+}
+
+/// Refuses to write over a session already in `dir`: always over a recorded one (a capture
+/// cannot be made again), over a simulated one unless `force`.
+///
+/// # Errors
+/// [`CliError::Simulate`] naming the directory and what is there.
+pub fn check_out_dir(dir: &Path, force: bool) -> Result<(), CliError> {
+    let manifest = dir.join("manifest.toml");
+    let has_session = manifest.exists()
+        || crate::source::replay::PCAP_NAMES
+            .iter()
+            .any(|n| dir.join(n).exists());
+    if !has_session {
+        return Ok(());
+    }
+    let recorded = crate::bounded_read::read_text_capped(&manifest, 1 << 20)
+        .ok()
+        .and_then(|t| crate::source::replay::Manifest::parse(&manifest, &t).ok())
+        .is_some_and(|m| {
+            m.origin.as_deref() == Some(crate::source::replay::manifest::ORIGIN_RECORDED)
+        });
+    if recorded {
+        return Err(CliError::Simulate(format!(
+            "{}: holds a recorded session (manifest origin = \"recorded\"); it is never \
+             overwritten: choose another --out, or move it away yourself",
+            dir.display()
+        )));
+    }
+    if !force {
+        return Err(CliError::Simulate(format!(
+            "{}: already holds a session; pass --force to overwrite it, or choose another --out",
+            dir.display()
+        )));
+    }
+    Ok(())
 }
 
 /// Loads the scene named by `args` with every override applied.
@@ -64,6 +103,21 @@ pub fn load_scene(args: &SimulateArgs) -> Result<(Scene, String), CliError> {
 /// A scene error, or what the simulation reports.
 pub async fn run(args: SimulateArgs) -> Result<(), CliError> {
     let (scene, label) = load_scene(&args)?;
+    check_out_dir(&args.out, args.force)?;
+    let frames = (scene.duration_s * scene.camera.fps).ceil();
+    eprintln!(
+        "tagsight: simulating {label}: {:.1} s{}, {frames} frames of {}x{} at {} fps, into {}",
+        scene.duration_s,
+        if args.duration.is_none() {
+            " (the scene's duration_s; --duration sets it)"
+        } else {
+            ""
+        },
+        scene.camera.width,
+        scene.camera.height,
+        scene.camera.fps,
+        args.out.display()
+    );
     let summary = crate::sim::session::simulate(scene, &label, &args.out)
         .await
         .map_err(|e| CliError::Simulate(e.to_string()))?;

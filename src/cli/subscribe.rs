@@ -9,6 +9,7 @@
 use std::io::{self, Write};
 use std::time::Duration;
 
+use iceoryx2::node::NodeWaitFailure;
 use iceoryx2::prelude::*;
 
 use super::CliError;
@@ -93,7 +94,7 @@ pub fn run(args: &SubscribeArgs) -> Result<(), CliError> {
             }
             Err(e) => return Err(e.into()),
         }
-        if timed_out(&clock) || node.wait(RETRY_OPEN).is_err() {
+        if timed_out(&clock) || stop_requested(&node, RETRY_OPEN) {
             break None;
         }
     };
@@ -137,11 +138,23 @@ pub fn run(args: &SubscribeArgs) -> Result<(), CliError> {
         if timed_out(&clock) {
             break End::Timeout;
         }
-        if node.wait(POLL).is_err() {
+        if stop_requested(&node, POLL) {
             break End::Signal;
         }
     };
     finish(args, received, end)
+}
+
+/// Waits `cycle` on `node`; true when SIGINT/SIGTERM asked the process to stop. Any other
+/// signal that cuts the sleep short (SIGCONT after Ctrl-Z and `fg`, SIGWINCH, ...) is not a
+/// stop: iceoryx2 reports it as `Interrupt`, and the next wait says whether a termination
+/// request came with it.
+fn stop_requested(node: &Node<ipc::Service>, cycle: Duration) -> bool {
+    match node.wait(cycle) {
+        Ok(()) => false,
+        Err(NodeWaitFailure::Interrupt) => false,
+        Err(NodeWaitFailure::TerminationRequest) => true,
+    }
 }
 
 fn finish(args: &SubscribeArgs, received: u64, end: End) -> Result<(), CliError> {
@@ -151,6 +164,11 @@ fn finish(args: &SubscribeArgs, received: u64, end: End) -> Result<(), CliError>
             received,
             wanted: n,
             secs: args.timeout.map_or(0.0, |t| t.as_secs_f64()),
+        }),
+        (End::Signal, Some(n)) if received < n => Err(CliError::SubscribeStopped {
+            service: crate::publish::service_name(&args.prefix, args.service),
+            received,
+            wanted: n,
         }),
         (End::Signal, _) => {
             tracing::info!(received, "stopped by a signal");
