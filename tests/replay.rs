@@ -6,6 +6,7 @@ mod common;
 
 use std::net::SocketAddrV4;
 use std::path::Path;
+use std::process::Command;
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, SystemTime, UNIX_EPOCH};
@@ -705,6 +706,31 @@ fn frames_csv_without_a_video_is_a_layout_error() {
     let dir = av_session();
     std::fs::remove_file(dir.path().join("video.avi")).unwrap();
     assert!(matches!(open_err(dir.path()), ReplayError::Layout { .. }));
+}
+
+/// A `frames.csv` that is a dangling symbolic link or a FIFO is refused naming it (it was
+/// passed over, and the frames re-timed from the frame rate, in silence); frame times a
+/// century away from the reads are refused as another session's.
+#[test]
+fn a_frames_csv_that_is_no_file_or_far_from_the_reads_is_refused_naming_it() {
+    let dir = av_session();
+    let csv = dir.path().join("frames.csv");
+    std::fs::remove_file(&csv).unwrap();
+    std::os::unix::fs::symlink(dir.path().join("gone.csv"), &csv).unwrap();
+    let e = open_err(dir.path()).to_string();
+    assert!(e.contains("frames.csv is a symbolic link"), "{e}");
+    std::fs::remove_file(&csv).unwrap();
+    let st = Command::new("mkfifo").arg(&csv).status().unwrap();
+    assert!(st.success());
+    let e = open_err(dir.path()).to_string();
+    assert!(e.contains("frames.csv is not a regular file"), "{e}");
+    std::fs::remove_file(&csv).unwrap();
+    // 100 years (in ms) after the reads.
+    let century_ms = 100 * 365 * 86_400 * 1000;
+    let ms: Vec<u64> = (0..10).map(|i| century_ms + 10 * i).collect();
+    std::fs::write(&csv, frames_csv(&ms)).unwrap();
+    let e = open_err(dir.path()).to_string();
+    assert!(e.contains("away from the reader's reads"), "{e}");
 }
 
 // ---------------------------------------------------------------------------------------------

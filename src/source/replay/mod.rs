@@ -154,6 +154,9 @@ impl Session {
             None => None,
         };
         let rfid = rfid::read_capture_file(&pcap)?;
+        if let Some((path, times)) = &frame_times {
+            check_frames_meet_reads(path, times, &rfid.reads)?;
+        }
         Ok(Self {
             dir: dir.to_path_buf(),
             manifest,
@@ -270,15 +273,77 @@ fn file_names(dir: &Path) -> Result<Vec<String>, ReplayError> {
     let mut names = Vec::new();
     for entry in std::fs::read_dir(dir).map_err(io)? {
         let entry = entry.map_err(io)?;
+        let Some(n) = entry.file_name().to_str().map(str::to_owned) else {
+            continue;
+        };
         // Symbolic links to files count (a session may link a shared video).
         if entry.path().is_file() {
-            if let Some(n) = entry.file_name().to_str() {
-                names.push(n.to_owned());
-            }
+            names.push(n);
+        } else if is_session_file_name(&n) {
+            // A session file that is a dangling link, a FIFO or a directory would otherwise
+            // be passed over in silence (frames re-timed from the frame rate, say).
+            let what = match std::fs::symlink_metadata(entry.path()) {
+                Ok(m) if m.file_type().is_symlink() => "a symbolic link to nothing readable",
+                Ok(m) if m.is_dir() => "a directory",
+                _ => "not a regular file (a FIFO, socket or device)",
+            };
+            return Err(ReplayError::Layout {
+                dir: dir.to_path_buf(),
+                why: format!("{n} is {what}"),
+            });
         }
     }
     names.sort();
     Ok(names)
+}
+
+/// How far apart the frames' and the reads' time spans may be: a day. Reader and host clocks
+/// differ by the NTP offset the sync estimates (seconds at worst on a site whose reader lost
+/// NTP), not by days; frames centuries away belong to another clock or another session, and
+/// a paced replay would sleep forever between them.
+pub const MAX_FRAMES_TO_READS_NS: i64 = 86_400 * 1_000_000_000;
+
+/// Refuses `frames.csv` times whose span lies more than [`MAX_FRAMES_TO_READS_NS`] from the
+/// span of the capture's reads.
+fn check_frames_meet_reads(
+    path: &Path,
+    times: &[Timestamp],
+    reads: &[ReplayRead],
+) -> Result<(), ReplayError> {
+    let (Some(&f0), Some(&f1)) = (times.iter().min(), times.iter().max()) else {
+        return Ok(());
+    };
+    let (Some(r0), Some(r1)) = (
+        reads.iter().map(ReplayRead::utc_ns).min(),
+        reads.iter().map(ReplayRead::utc_ns).max(),
+    ) else {
+        return Ok(());
+    };
+    let apart = if f1 < r0 {
+        r0.saturating_sub(f1)
+    } else {
+        f0.saturating_sub(r1)
+    };
+    if apart > MAX_FRAMES_TO_READS_NS {
+        return Err(ReplayError::Layout {
+            dir: path.parent().unwrap_or(path).to_path_buf(),
+            why: format!(
+                "{}: the frames are {:.0} s away from the reader's reads (frames {f0}..{f1} ns, \
+                 reads {r0}..{r1} ns UTC); more than a day apart, they are not one session's",
+                path.display(),
+                apart as f64 / 1e9
+            ),
+        });
+    }
+    Ok(())
+}
+
+/// Whether `name` is one a session is read from (manifest, capture, video, frame times).
+fn is_session_file_name(name: &str) -> bool {
+    name == MANIFEST
+        || name == FRAMES_CSV
+        || PCAP_NAMES.contains(&name)
+        || name.starts_with("video.")
 }
 
 /// The file to use: the first of `preferred` present, else the only name matching `any`.
