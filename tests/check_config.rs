@@ -218,3 +218,13 @@ fn a_garbage_or_wrong_kind_calibration_file_exits_78_naming_it() {
         assert!(stderr.contains(file), "{file}: {stderr}");
     }
 }
+
+/// An integer too large for TOML names its key as well as its line (exit 78).
+#[test]
+fn an_integer_too_large_names_its_key() {
+    let (_dir, path) = broken("session = ", "session = 99999999999999999999999 #");
+    let out = check(&[path.as_os_str()]);
+    let stderr = text(&out.stderr);
+    assert_eq!(out.status.code(), Some(78), "{stderr}");
+    assert!(stderr.contains("reader.session: "), "{stderr}");
+}

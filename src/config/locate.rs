@@ -94,9 +94,51 @@ pub(crate) fn locate(doc: &ImDocument<&str>, text: &str, path: &str) -> Option<(
     span_of(doc, &parse_path(path)).map(|s| line_col(text, s.start))
 }
 
+/// The key a syntax error on 1-based `line` of `text` belongs to, as a dotted path for the
+/// message (`reader.session`, `tasks[].params.delta_roi`): the key assigned at the start of
+/// that line, under the last `[table]` or `[[array]]` header above it (an array of tables is
+/// written `name[]`: which element is not known without a parse). `None` when the line assigns
+/// nothing. For syntax errors only, when `toml_edit` could not build a document.
+pub(crate) fn key_on_line(text: &str, line: usize) -> Option<String> {
+    let lines: Vec<&str> = text.lines().collect();
+    let this = lines.get(line.checked_sub(1)?)?.trim_start();
+    let (key, _) = this.split_once('=')?;
+    let key = key.trim();
+    if key.is_empty() || key.starts_with('#') || key.starts_with('[') {
+        return None;
+    }
+    let table = lines[..line - 1].iter().rev().find_map(|l| {
+        let l = l.trim();
+        if let Some(inner) = l.strip_prefix("[[").and_then(|r| r.split_once("]]")) {
+            Some(format!("{}[]", inner.0.trim()))
+        } else {
+            l.strip_prefix('[')
+                .and_then(|r| r.split_once(']'))
+                .map(|(t, _)| t.trim().to_owned())
+        }
+    });
+    Some(match table {
+        Some(t) => format!("{t}.{key}"),
+        None => key.to_owned(),
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_syntax_error_line_is_named_by_its_table_and_key() {
+        let text = "top = 1\n[reader]\n# c\nsession = 99999999999999999999999\n[[tasks]]\n[tasks.params]\nn = 1e999x\n";
+        assert_eq!(key_on_line(text, 1).as_deref(), Some("top"));
+        assert_eq!(key_on_line(text, 4).as_deref(), Some("reader.session"));
+        assert_eq!(key_on_line(text, 7).as_deref(), Some("tasks.params.n"));
+        assert_eq!(key_on_line(text, 3), None);
+        assert_eq!(key_on_line(text, 2), None);
+        assert_eq!(key_on_line(text, 99), None);
+        let arr = "[[tasks]]\nkind = 12345678901234567890123\n";
+        assert_eq!(key_on_line(arr, 2).as_deref(), Some("tasks[].kind"));
+    }
 
     #[test]
     fn paths_split_into_keys_and_indices() {

@@ -97,12 +97,14 @@ pub enum ConfigError {
         source: std::io::Error,
     },
     /// The text is not TOML.
-    #[error("{}{}: not TOML: {message}", file.display(), fmt_line_col(*line_col))]
+    #[error("{}{}: {}not TOML: {message}", file.display(), fmt_line_col(*line_col), key.as_deref().map(|k| format!("{k}: ")).unwrap_or_default())]
     Syntax {
         /// The file.
         file: PathBuf,
         /// 1-based line and column of the error, when the parser gave one.
         line_col: Option<(usize, usize)>,
+        /// The key assigned on that line, under its table (`reader.session`), when there is one.
+        key: Option<String>,
         /// The parser's message.
         message: String,
     },
@@ -440,10 +442,14 @@ impl Config {
     /// [`ConfigError::Syntax`] when the text is not TOML; [`ConfigError::Invalid`] with the
     /// first schema error (unknown, missing or mistyped key), or with every validation problem.
     pub fn from_toml_str(text: &str, file: &Path, base_dir: &Path) -> Result<Config, ConfigError> {
-        let doc = toml_edit::ImDocument::parse(text).map_err(|e| ConfigError::Syntax {
-            file: file.to_path_buf(),
-            line_col: e.span().map(|s| locate::line_col(text, s.start)),
-            message: e.message().trim().to_owned(),
+        let doc = toml_edit::ImDocument::parse(text).map_err(|e| {
+            let line_col = e.span().map(|s| locate::line_col(text, s.start));
+            ConfigError::Syntax {
+                file: file.to_path_buf(),
+                line_col,
+                key: line_col.and_then(|(line, _)| locate::key_on_line(text, line)),
+                message: e.message().trim().to_owned(),
+            }
         })?;
         let invalid = |mut problems: Vec<Problem>| {
             for p in &mut problems {
