@@ -70,12 +70,16 @@ pub struct RunSummary {
     pub interrupted: bool,
     /// Results per task, in task order.
     pub results: Vec<u64>,
-    /// Samples sent on the iceoryx2 services (results and statuses).
+    /// Result samples sent on the iceoryx2 services (reads, identities, trajectories, ...).
     pub published: u64,
+    /// Status samples sent on the status service.
+    pub published_status: u64,
     /// Results the publisher dropped (queue full) or refused (NaN).
     pub publish_dropped: u64,
     /// Reads that came after their frame was released.
     pub late_reads: u64,
+    /// Reads no task subscribes to (an antenna or EPC outside every task's scope).
+    pub reads_out_of_scope: u64,
     /// The final reader-minus-host clock offset estimate, ns.
     pub clock_offset_ns: Option<i64>,
 }
@@ -252,18 +256,19 @@ pub async fn serve(cfg: Config, config_path: &Path, input: Input) -> Result<RunS
     let stats = publish.counters();
     summary.publish_dropped = stats.dropped() + stats.rejected();
     drop(publish);
-    let published = tokio::task::spawn_blocking(move || publisher.join())
+    let sent = tokio::task::spawn_blocking(move || publisher.join())
         .await
         .ok()
         .and_then(Result::ok)
-        .map(|s| s.published)
-        .unwrap_or(0);
-    summary.published = published;
+        .unwrap_or_default();
+    summary.published = sent.published.saturating_sub(sent.statuses);
+    summary.published_status = sent.statuses;
     summary.results = task_counters
         .iter()
         .map(|c| c.results.load(Ordering::Relaxed))
         .collect();
     summary.late_reads = counters.late_reads.load(Ordering::Relaxed);
+    summary.reads_out_of_scope = counters.reads_out_of_scope.load(Ordering::Relaxed);
     summary.clock_offset_ns = counters.clock_offset();
     match replay_result {
         Some(Ok(fed)) => {

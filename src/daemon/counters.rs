@@ -81,6 +81,9 @@ pub struct Counters {
     pub frames_dropped: AtomicU64,
     /// Reads that came after their frame was released (from the sync actor).
     pub late_reads: AtomicU64,
+    /// Reads no task subscribes to: an antenna or EPC outside every task's scope (from the
+    /// sync actor).
+    pub reads_out_of_scope: AtomicU64,
     /// Source restarts: reader reconnects and camera reopens.
     pub source_restarts: AtomicU64,
     /// Results the publisher dropped (its queue was full).

@@ -246,6 +246,9 @@ impl SyncActor {
         self.counters
             .late_reads
             .store(c.late_reads, Ordering::Relaxed);
+        self.counters
+            .reads_out_of_scope
+            .store(c.reads_out_of_scope, Ordering::Relaxed);
         if let Some(offset) = self.sync.offset() {
             self.counters
                 .clock_offset_ns

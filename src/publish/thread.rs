@@ -44,6 +44,7 @@ pub enum SendOutcome {
 pub struct PublishCounters {
     dropped: AtomicU64,
     published: AtomicU64,
+    statuses: AtomicU64,
     rejected: AtomicU64,
     failed: AtomicU64,
 }
@@ -54,9 +55,14 @@ impl PublishCounters {
         self.dropped.load(Ordering::Relaxed)
     }
 
-    /// Samples sent on a service (whether or not a subscriber was there).
+    /// Samples sent on a service (whether or not a subscriber was there), statuses included.
     pub fn published(&self) -> u64 {
         self.published.load(Ordering::Relaxed)
+    }
+
+    /// Of those, status samples.
+    pub fn statuses(&self) -> u64 {
+        self.statuses.load(Ordering::Relaxed)
     }
 
     /// Results refused because a value is NaN or infinite.
@@ -133,8 +139,10 @@ const _: fn() = || {
 /// What the thread did, returned when it ends.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub struct PublishStats {
-    /// Samples sent.
+    /// Samples sent, statuses included.
     pub published: u64,
+    /// Of those, status samples.
+    pub statuses: u64,
     /// Results refused (NaN, ±∞).
     pub rejected: u64,
     /// Loan or send failures.
@@ -206,7 +214,13 @@ fn run(
     loop {
         let outcome = match rx.recv_timeout(CONNECTION_UPDATE_INTERVAL) {
             Ok(Message::Result(r)) => publisher.publish(&r),
-            Ok(Message::Status(s)) => publisher.publish_status(&s),
+            Ok(Message::Status(s)) => {
+                let sent = publisher.publish_status(&s);
+                if sent.is_ok() {
+                    counters.statuses.fetch_add(1, Ordering::Relaxed);
+                }
+                sent
+            }
             Err(RecvTimeoutError::Timeout) => {
                 publisher.update_connections();
                 continue;
@@ -229,6 +243,7 @@ fn run(
     }
     let stats = PublishStats {
         published: counters.published(),
+        statuses: counters.statuses(),
         rejected: counters.rejected(),
         failed: counters.failed(),
     };

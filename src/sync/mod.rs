@@ -308,6 +308,9 @@ pub struct SyncCounters {
     pub late_reads: u64,
     /// Reads dropped from a stream's history by the per-stream cap.
     pub history_overflow: u64,
+    /// Reads no task subscribes to (an antenna or EPC outside every task's scope): counted,
+    /// then let go.
+    pub reads_out_of_scope: u64,
     /// Reads of streams beyond [`SyncSettings::max_streams`] (passed on, not kept).
     pub streams_overflow: u64,
     /// Streams tracked now.
@@ -477,10 +480,14 @@ impl Synchronizer {
         let Some(sid) = self.stream_id(key, read) else {
             // Past the stream cap: EveryRead still gets it, nothing is kept.
             self.counters.streams_overflow += 1;
+            let before = out.len();
             for (i, s) in self.subs.iter().enumerate() {
                 if s.mode == SyncMode::EveryRead && s.covers(&read.epc, read.antenna) {
                     out.push((i, one_read_sample(read, t)));
                 }
+            }
+            if out.len() == before && !self.subs.iter().any(|s| s.covers(&read.epc, read.antenna)) {
+                self.counters.reads_out_of_scope += 1;
             }
             return;
         };
@@ -491,6 +498,9 @@ impl Synchronizer {
             out.push((i, one_read_sample(read, t)));
         }
         if stream.tasks.is_empty() {
+            if stream.every.is_empty() {
+                self.counters.reads_out_of_scope += 1;
+            }
             stream.newest_ns = stream.newest_ns.max(t);
             return;
         }

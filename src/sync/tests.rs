@@ -812,3 +812,20 @@ mod hostile_input {
         }
     }
 }
+
+#[test]
+fn reads_outside_every_subscription_are_counted_not_lost_in_silence() {
+    let mut sub = every_read();
+    sub.antennas = Some(vec![1, 2]);
+    let mut frames = per_frame(false);
+    frames.antennas = Some(vec![1]);
+    let mut sync = Synchronizer::new(SyncSettings::default(), vec![sub, frames]);
+    let mut out = Vec::new();
+    for (i, antenna) in [1u16, 2, 3, 4, 3, 1].into_iter().enumerate() {
+        let t = T0 + i as i64 * MS;
+        sync.push_read(&read(epc(1), antenna, 1, t), t, &mut out);
+    }
+    assert_eq!(out.len(), 3, "the reads on antennas 1 and 2 passed on");
+    assert_eq!(sync.counters().reads_out_of_scope, 3, "antennas 3, 4, 3");
+    assert_eq!(sync.counters().reads, 6);
+}
