@@ -27,3 +27,13 @@ pub struct Frame {
     /// The pixels, when decoded.
     pub image: Option<opencv::core::Mat>,
 }
+
+impl Frame {
+    /// The bytes its pixels hold (0 without pixels): what a queue of frames is bounded by.
+    pub fn image_bytes(&self) -> usize {
+        use opencv::prelude::MatTraitConst;
+        self.image
+            .as_ref()
+            .map_or(0, |m| m.total().saturating_mul(m.elem_size().unwrap_or(0)))
+    }
+}

@@ -87,6 +87,39 @@ pub struct GraphSpec {
 /// How long the sync actor waits for input before it checks its bounded waits again.
 pub const SYNC_TICK: Duration = Duration::from_millis(10);
 
+/// Most bytes of frames (and reads) the sync actor's inbox holds: 128 MiB, about 140 frames
+/// of 640×480 BGR (0.9 MB each) or 21 of 1920×1080 (6.2 MB). Live, the oldest go first
+/// (counted as dropped frames); replay waits for room, so its memory no longer grows with the
+/// session's length.
+pub const SOURCE_INBOX_BYTES: usize = 128 << 20;
+
+/// Most bytes of frames each task's inbox holds: 64 MiB (70 frames of 640×480, 10 of
+/// 1080p). A task that lags loses its oldest samples (lag drops) instead of holding
+/// gigabytes. The frames are shared (`Arc`) with the sync actor, so this bounds what a task
+/// keeps alive, not a copy.
+pub const TASK_INBOX_BYTES: usize = 64 << 20;
+
+/// An inbox item's weight: its pixels, plus the item itself.
+fn source_event_bytes(e: &SourceEvent) -> usize {
+    std::mem::size_of::<SourceEvent>()
+        + match e {
+            SourceEvent::Read { .. } => 0,
+            SourceEvent::Frame(f) => f.image_bytes(),
+        }
+}
+
+/// A task inbox item's weight: its frame's pixels, its reads, the item itself.
+fn task_input_bytes(t: &TaskInput) -> usize {
+    std::mem::size_of::<TaskInput>()
+        + match t {
+            TaskInput::Sample(s) => {
+                s.frame.as_ref().map_or(0, |f| f.image_bytes())
+                    + s.reads.len() * std::mem::size_of::<crate::sync::MatchedRead>()
+            }
+            TaskInput::Reload(_) => 0,
+        }
+}
+
 /// A running graph.
 pub struct Graph {
     source_inbox: Inbox<SourceEvent>,
@@ -103,13 +136,14 @@ impl Graph {
     /// When a thread cannot be spawned.
     pub fn start(spec: GraphSpec) -> std::io::Result<Self> {
         let counters = Arc::new(Counters::new());
-        let source_inbox = Inbox::new(spec.source_inbox);
+        let source_inbox =
+            Inbox::with_byte_limit(spec.source_inbox, SOURCE_INBOX_BYTES, source_event_bytes);
         let mut threads = Vec::new();
         let mut task_inboxes = Vec::new();
         let mut tasks = Vec::new();
         let mut subscriptions = Vec::new();
         for t in spec.tasks {
-            let inbox = Inbox::new(spec.task_inbox);
+            let inbox = Inbox::with_byte_limit(spec.task_inbox, TASK_INBOX_BYTES, task_input_bytes);
             let tc = Arc::new(TaskCounters::default());
             tasks.push((t.id, t.kind.clone(), Arc::clone(&tc)));
             subscriptions.push(t.subscription);
@@ -166,8 +200,8 @@ impl Graph {
         else {
             return;
         };
-        if let Ok(Some(_)) = inbox.push_drop_oldest(TaskInput::Reload(Box::new(task))) {
-            tc.lag_drops.fetch_add(1, Ordering::Relaxed);
+        if let Ok(lost) = inbox.push_drop_oldest(TaskInput::Reload(Box::new(task))) {
+            tc.lag_drops.fetch_add(lost.len() as u64, Ordering::Relaxed);
         }
     }
 
@@ -261,17 +295,22 @@ impl SyncActor {
             };
             match self.delivery {
                 Delivery::Live => {
-                    match inbox.push_drop_oldest(TaskInput::Sample(sample)) {
-                        Ok(Some(TaskInput::Sample(_))) => {
-                            tc.lag_drops.fetch_add(1, Ordering::Relaxed);
-                        }
-                        // A reload is never the one lost: queue it again (a sample goes).
-                        Ok(Some(reload @ TaskInput::Reload(_))) => {
-                            if let Ok(Some(_)) = inbox.push_drop_oldest(reload) {
+                    let Ok(lost) = inbox.push_drop_oldest(TaskInput::Sample(sample)) else {
+                        continue;
+                    };
+                    for l in lost {
+                        match l {
+                            TaskInput::Sample(_) => {
                                 tc.lag_drops.fetch_add(1, Ordering::Relaxed);
                             }
+                            // A reload is never the one lost: queue it again (samples go).
+                            reload @ TaskInput::Reload(_) => {
+                                if let Ok(again) = inbox.push_drop_oldest(reload) {
+                                    tc.lag_drops
+                                        .fetch_add(again.len() as u64, Ordering::Relaxed);
+                                }
+                            }
                         }
-                        Ok(None) | Err(_) => {}
                     }
                 }
                 Delivery::Lossless => {

@@ -7,6 +7,11 @@
 //! - [`Inbox::send`]: waits for room (lossless), for replay, where the data is a file and
 //!   back-pressure is the right answer.
 //!
+//! The bound is a number of items and, for queues that carry frames, a number of bytes
+//! ([`Inbox::with_byte_limit`]: each item weighed by a function of the queue's): a frame is
+//! hundreds of kilobytes to megabytes, so a count alone lets a lagging task hold gigabytes.
+//! One item is always let in, however heavy, so that nothing is refused for its size.
+//!
 //! Blocking (Mutex + Condvar): the consumers are OS threads. [`Inbox::push_drop_oldest`] holds
 //! the lock only to move one item, so it may be called from an async task.
 
@@ -31,6 +36,8 @@ pub struct Closed<T>(pub T);
 
 struct State<T> {
     items: VecDeque<T>,
+    /// The weight of `items`, by [`Shared::weigh`].
+    bytes: usize,
     closed: bool,
 }
 
@@ -41,6 +48,19 @@ struct Shared<T> {
     /// Signalled when an item leaves or the queue closes.
     not_full: Condvar,
     capacity: usize,
+    /// Most bytes queued at once (`usize::MAX`: no byte bound).
+    max_bytes: usize,
+    /// An item's weight in bytes.
+    weigh: fn(&T) -> usize,
+}
+
+impl<T> Shared<T> {
+    /// Whether `s` has room for one more item weighing `w`: under the item count, and under
+    /// the byte bound unless the queue is empty (one item always fits).
+    fn has_room(&self, s: &State<T>, w: usize) -> bool {
+        s.items.len() < self.capacity
+            && (s.items.is_empty() || s.bytes.saturating_add(w) <= self.max_bytes)
+    }
 }
 
 /// A bounded multi-producer, single-consumer queue. Clones share the queue.
@@ -68,16 +88,25 @@ impl<T> std::fmt::Debug for Inbox<T> {
 impl<T> Inbox<T> {
     /// A queue holding at most `capacity` items (at least 1).
     pub fn new(capacity: usize) -> Self {
+        Self::with_byte_limit(capacity, usize::MAX, |_| 0)
+    }
+
+    /// A queue holding at most `capacity` items (at least 1) and at most `max_bytes` bytes of
+    /// them by `weigh` (except that one item always fits).
+    pub fn with_byte_limit(capacity: usize, max_bytes: usize, weigh: fn(&T) -> usize) -> Self {
         let capacity = capacity.max(1);
         Self {
             shared: Arc::new(Shared {
                 state: Mutex::new(State {
                     items: VecDeque::with_capacity(capacity.min(4096)),
+                    bytes: 0,
                     closed: false,
                 }),
                 not_empty: Condvar::new(),
                 not_full: Condvar::new(),
                 capacity,
+                max_bytes,
+                weigh,
             }),
         }
     }
@@ -91,25 +120,33 @@ impl<T> Inbox<T> {
             .unwrap_or_else(std::sync::PoisonError::into_inner)
     }
 
-    /// Appends `item`; when the queue is full, first takes out the oldest item, which is
-    /// returned (so the caller can count what kind of item was lost).
+    /// Appends `item`; when the queue is full (items or bytes), first takes out the oldest
+    /// items until it fits, which are returned (so the caller can count what kind of item was
+    /// lost; empty, without allocating, when nothing was).
     ///
     /// # Errors
     /// [`Closed`] with the item when the queue was closed.
-    pub fn push_drop_oldest(&self, item: T) -> Result<Option<T>, Closed<T>> {
+    pub fn push_drop_oldest(&self, item: T) -> Result<Vec<T>, Closed<T>> {
+        let w = (self.shared.weigh)(&item);
         let mut s = self.lock();
         if s.closed {
             return Err(Closed(item));
         }
-        let dropped = if s.items.len() >= self.shared.capacity {
-            s.items.pop_front()
-        } else {
-            None
-        };
+        let mut dropped = Vec::new();
+        while !self.shared.has_room(&s, w) {
+            match s.items.pop_front() {
+                Some(old) => {
+                    s.bytes = s.bytes.saturating_sub((self.shared.weigh)(&old));
+                    dropped.push(old);
+                }
+                None => break,
+            }
+        }
+        s.bytes = s.bytes.saturating_add(w);
         s.items.push_back(item);
         drop(s);
         self.shared.not_empty.notify_one();
-        // The dropped item is dropped here, outside the lock.
+        // The dropped items are dropped here, outside the lock.
         Ok(dropped)
     }
 
@@ -118,12 +155,14 @@ impl<T> Inbox<T> {
     /// # Errors
     /// [`Closed`] when the queue is (or becomes, while waiting) closed.
     pub fn send(&self, item: T) -> Result<(), Closed<T>> {
+        let w = (self.shared.weigh)(&item);
         let mut s = self.lock();
         loop {
             if s.closed {
                 return Err(Closed(item));
             }
-            if s.items.len() < self.shared.capacity {
+            if self.shared.has_room(&s, w) {
+                s.bytes = s.bytes.saturating_add(w);
                 s.items.push_back(item);
                 drop(s);
                 self.shared.not_empty.notify_one();
@@ -142,6 +181,7 @@ impl<T> Inbox<T> {
         let mut s = self.lock();
         loop {
             if let Some(item) = s.items.pop_front() {
+                s.bytes = s.bytes.saturating_sub((self.shared.weigh)(&item));
                 drop(s);
                 self.shared.not_full.notify_one();
                 return Recv::Item(item);
@@ -202,6 +242,11 @@ impl<T> Inbox<T> {
     pub fn capacity(&self) -> usize {
         self.shared.capacity
     }
+
+    /// Bytes queued now, by the queue's weight function (0 for a queue without a byte bound).
+    pub fn bytes(&self) -> usize {
+        self.lock().bytes
+    }
 }
 
 #[cfg(test)]
@@ -215,6 +260,7 @@ mod tests {
         for i in 0..5 {
             dropped.extend(q.push_drop_oldest(i).unwrap());
         }
+        assert_eq!(q.bytes(), 0, "no byte bound: nothing weighed");
         assert_eq!(dropped, vec![0, 1]);
         let got: Vec<i32> = std::iter::from_fn(|| match q.recv_timeout(Duration::ZERO) {
             Recv::Item(i) => Some(i),
@@ -266,6 +312,48 @@ mod tests {
         std::thread::sleep(Duration::from_millis(20));
         q.close();
         assert_eq!(sender.join().unwrap(), Err(Closed(1)));
+    }
+
+    #[test]
+    fn the_byte_bound_drops_as_many_old_items_as_a_heavy_one_needs() {
+        // Items weigh their value in bytes; at most 10 bytes queued.
+        let q = Inbox::with_byte_limit(100, 10, |w: &usize| *w);
+        for w in [3, 3, 3] {
+            assert!(q.push_drop_oldest(w).unwrap().is_empty());
+        }
+        assert_eq!(q.bytes(), 9);
+        assert_eq!(
+            q.push_drop_oldest(7).unwrap(),
+            vec![3, 3],
+            "9 + 7 > 10: two go"
+        );
+        assert_eq!(q.bytes(), 10);
+        // One item heavier than the whole bound still goes in, alone.
+        assert_eq!(q.push_drop_oldest(50).unwrap(), vec![3, 7]);
+        assert_eq!((q.len(), q.bytes()), (1, 50));
+        assert_eq!(q.recv_timeout(Duration::ZERO), Recv::Item(50));
+        assert_eq!(q.bytes(), 0);
+    }
+
+    #[test]
+    fn send_waits_for_bytes_to_leave_and_loses_nothing() {
+        let q = Inbox::with_byte_limit(1000, 8, |w: &usize| *w);
+        let producer = {
+            let q = q.clone();
+            std::thread::spawn(move || {
+                for _ in 0..200 {
+                    q.send(5).unwrap();
+                }
+                q.close();
+            })
+        };
+        let mut got = 0;
+        while let Some(w) = q.recv() {
+            assert!(q.bytes() <= 8);
+            got += w;
+        }
+        producer.join().unwrap();
+        assert_eq!(got, 1000);
     }
 
     #[test]

@@ -114,8 +114,7 @@ pub async fn run_reader(
                 let arrival_ns = clock.now_utc_us() as i64 * 1000;
                 for read in reads {
                     match inbox.push_drop_oldest(SourceEvent::Read { read, arrival_ns }) {
-                        Ok(None) => {}
-                        Ok(Some(lost)) => counters.count_dropped(&lost),
+                        Ok(lost) => lost.iter().for_each(|l| counters.count_dropped(l)),
                         Err(_) => break,
                     }
                 }
@@ -155,9 +154,8 @@ impl crate::source::camera::FrameSink for CameraIntoGraph {
             .inbox
             .push_drop_oldest(SourceEvent::Frame(Arc::new(captured.frame)))
         {
-            Ok(None) => crate::source::camera::Offered::Taken,
-            Ok(Some(lost)) => {
-                self.counters.count_dropped(&lost);
+            Ok(lost) => {
+                lost.iter().for_each(|l| self.counters.count_dropped(l));
                 crate::source::camera::Offered::Taken
             }
             Err(_) => crate::source::camera::Offered::Closed,
