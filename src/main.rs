@@ -79,6 +79,10 @@ fn main() -> ExitCode {
         .and_then(|p| tagsight::config::Config::load(p).ok())
         .map(|c| c.logging);
     init_logging(logging.as_ref());
+    // iceoryx2 warns "No config file was loaded" on every start (its defaults are what we
+    // use) and logs a subscriber's retries: noise that reads like errors. Its errors still show;
+    // IOX2_LOG_LEVEL=Warn (or Info, Debug) brings the rest back.
+    iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Error);
     match run(cli) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {

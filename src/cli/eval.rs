@@ -106,7 +106,7 @@ pub fn run(args: &EvalArgs) -> Result<(), CliError> {
     cfg.tasks = vec![task.clone()];
     let truth = read_truth(&args.session).map_err(|e| CliError::Eval(e.to_string()))?;
     let prefixes: Vec<String> = task.epcs.iter().map(|p| p.as_str().to_owned()).collect();
-    crate::eval::fit::check_fits_focus(&truth, &prefixes)
+    crate::eval::fit::check_fits_focus(&truth, &prefixes, crate::eval::fit::Need::InView)
         .map_err(|e| CliError::Eval(format!("{}: {e}", args.session.display())))?;
     tracing::info!(
         session = %args.session.display(), task = %task.name, %method,

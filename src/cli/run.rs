@@ -334,9 +334,10 @@ fn refuse_unfit_session(dir: &Path, cfg: &Config) -> Result<(), CliError> {
         .map_err(|e| CliError::Unfit(format!("{}: {e}", dir.display())))?;
     for t in focus {
         let prefixes: Vec<String> = t.epcs.iter().map(|p| p.as_str().to_owned()).collect();
-        crate::eval::fit::check_fits_focus(&truth, &prefixes).map_err(|e| {
-            CliError::Unfit(format!("{}: task `{}` (focus): {e}", dir.display(), t.name))
-        })?;
+        crate::eval::fit::check_fits_focus(&truth, &prefixes, crate::eval::fit::Need::Present)
+            .map_err(|e| {
+                CliError::Unfit(format!("{}: task `{}` (focus): {e}", dir.display(), t.name))
+            })?;
     }
     Ok(())
 }

@@ -88,7 +88,11 @@ pub fn run(args: &SubscribeArgs) -> Result<(), CliError> {
             Ok(s) => break Some(s),
             Err(e) if AnySubscriber::is_not_there_yet(&e) => {
                 if !waiting_logged {
-                    tracing::info!("waiting for the service to appear: {e}");
+                    tracing::debug!("not there yet: {e}");
+                    tracing::info!(
+                        service = %crate::publish::service_name(&args.prefix, args.service),
+                        "waiting for the daemon to offer the service"
+                    );
                     waiting_logged = true;
                 }
             }
