@@ -262,7 +262,7 @@ pub async fn record(
     let video_path = out.join(VIDEO_NAME);
     let csv_path = out.join(FRAMES_CSV);
     let video = VideoSink::create(&video_path, &csv_path, fps, mode.width, mode.height)?;
-    let manifest = Manifest::recorded(
+    let mut manifest = Manifest::recorded(
         opts.client.addr.clone(),
         opts.camera.device.display().to_string(),
         mode.to_string(),
@@ -359,6 +359,10 @@ pub async fn record(
             .map_err(|_| RecordError::Thread("the video writer panicked".into())),
     }??;
     tap.finish().map_err(pcap_err(&pcap_path))?;
+    // The capture is complete: bind the manifest to it (a recording cut short keeps the
+    // first manifest, without the digest).
+    manifest.bind_capture(&pcap_path).map_err(io(&pcap_path))?;
+    std::fs::write(&manifest_path, manifest.to_toml()).map_err(io(&manifest_path))?;
     if written.frames == 0 {
         tracing::warn!("the camera gave no frame: the session is RFID-only");
         remove_files(&[&video_path, &csv_path]);

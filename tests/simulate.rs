@@ -207,3 +207,35 @@ fn simulate_refuses_to_overwrite_a_session_without_force_and_a_recorded_one_alwa
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("0.2 s (the scene's duration_s"), "{err}");
 }
+
+/// The manifest binds the session to its capture (length and CRC-32): a `reader.pcap` copied
+/// in from another session is refused, naming it.
+#[test]
+fn a_capture_from_another_session_is_refused() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (a, b) = (tmp.path().join("a"), tmp.path().join("b"));
+    for (dir, seed) in [(&a, "1"), (&b, "2")] {
+        let out = tagsight(&[
+            "simulate",
+            "conveyor",
+            "--out",
+            dir.to_str().unwrap(),
+            "--duration",
+            "0.5",
+            "--seed",
+            seed,
+        ]);
+        assert_success(&out, "simulate");
+    }
+    let manifest = std::fs::read_to_string(a.join("manifest.toml")).unwrap();
+    assert!(manifest.contains("capture_crc32 = "), "{manifest}");
+    assert_success(&tagsight(&["replay", a.to_str().unwrap()]), "replay a");
+    std::fs::copy(b.join("reader.pcap"), a.join("reader.pcap")).unwrap();
+    let out = tagsight(&["replay", a.to_str().unwrap()]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    assert!(
+        err.contains("reader.pcap") && err.contains("another session"),
+        "{err}"
+    );
+}

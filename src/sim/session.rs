@@ -233,7 +233,8 @@ pub async fn simulate(scene: Scene, label: &str, out: &Path) -> Result<SimSummar
         .write(out.join("truth.json"))
         .map_err(|e| SimError::Video(e.to_string()))?;
     // Created at the scene's own start instant: same scene and seed, same bytes.
-    let manifest = Manifest::new(Some(label.to_owned()), Some(scene.seed), scene.start_utc_ns);
+    let mut manifest = Manifest::new(Some(label.to_owned()), Some(scene.seed), scene.start_utc_ns);
+    manifest.bind_capture(&pcap_path).map_err(io(&pcap_path))?;
     let mpath = out.join("manifest.toml");
     std::fs::write(&mpath, manifest.to_toml()).map_err(io(&mpath))?;
     Ok(SimSummary {

@@ -9,6 +9,8 @@
 //! reader = "192.0.2.10:5084"  # format 2, recorded sessions: the reader's address
 //! camera = "/dev/video0"      # format 2, recorded sessions: the camera device
 //! camera_mode = "MJPG 640x480 at 30 fps"  # format 2, recorded sessions: the mode it was set to
+//! capture_bytes = 48213       # format 3: the length of reader.pcap when the session was written
+//! capture_crc32 = "9a3c01fe"  # format 3: its CRC-32 (IEEE), 8 hex digits
 //! tagsight_version = "0.1.0"  # the tagsight that wrote the session
 //! created_utc = 2025-03-01T12:00:00Z  # when it was written (a TOML offset date-time)
 //! ```
@@ -16,6 +18,10 @@
 //! Format history: 1, the keys above but `origin`, `reader`, `camera` and `camera_mode`; 2
 //! (`tagsight record`) added those four, all optional, so a format 2 file is written with
 //! `min_reader_version = 1` ([`WRITTEN_MIN_READER`]): a format 1 reader reads it, ignoring them.
+//! 3 added `capture_bytes` and `capture_crc32`, optional too: they bind the manifest to its
+//! capture, so that a `reader.pcap` copied in from another session is refused
+//! ([`Manifest::check_capture`]); a recording cut short has none (its manifest is written
+//! first), and neither has a session of format 1 or 2.
 //!
 //! Versioning (as in `shared/docs/STYLE.md`, "Versioned file formats"): this build writes
 //! [`FORMAT_VERSION`] and reads formats [`MIN_SUPPORTED_FORMAT`] to [`FORMAT_VERSION`]. A file
@@ -33,11 +39,11 @@ use super::error::ReplayError;
 use crate::model::Timestamp;
 
 /// The session format this build writes, and the newest it reads.
-pub const FORMAT_VERSION: u32 = 2;
+pub const FORMAT_VERSION: u32 = 3;
 /// The oldest session format this build reads.
 pub const MIN_SUPPORTED_FORMAT: u32 = 1;
-/// The `min_reader_version` this build writes: format 2 only added optional keys, which a
-/// format 1 reader may ignore.
+/// The `min_reader_version` this build writes: formats 2 and 3 only added optional keys,
+/// which a format 1 reader may ignore.
 pub const WRITTEN_MIN_READER: u32 = 1;
 
 // The supported range is non-empty and excludes 0 (what a file with no version would say).
@@ -50,7 +56,7 @@ const _: () = assert!(WRITTEN_MIN_READER >= 1 && WRITTEN_MIN_READER <= FORMAT_VE
 pub const MAX_MANIFEST_BYTES: u64 = 64 * 1024;
 
 /// The keys of this format, in the order they are written.
-const KEYS: [&str; 10] = [
+const KEYS: [&str; 12] = [
     "format_version",
     "min_reader_version",
     "scene",
@@ -59,6 +65,8 @@ const KEYS: [&str; 10] = [
     "reader",
     "camera",
     "camera_mode",
+    "capture_bytes",
+    "capture_crc32",
     "tagsight_version",
     "created_utc",
 ];
@@ -86,13 +94,51 @@ pub struct Manifest {
     pub camera: Option<String>,
     /// The mode the camera was set to (`MJPG 640x480 at 30 fps`), for a recorded session.
     pub camera_mode: Option<String>,
+    /// The capture's length and CRC-32 when the session was written (format 3), binding the
+    /// manifest to its `reader.pcap`.
+    pub capture: Option<CaptureDigest>,
     /// The tagsight version that wrote the session.
     pub tagsight_version: String,
     /// When the session was written.
     pub created_utc: Timestamp,
 }
 
+/// A capture file's length and CRC-32 (IEEE 802.3, as `crc32fast` computes it).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
+pub struct CaptureDigest {
+    /// Bytes.
+    pub bytes: u64,
+    /// CRC-32 of all of them.
+    pub crc32: u32,
+}
+
+impl CaptureDigest {
+    /// The digest of `data`.
+    pub fn of(data: &[u8]) -> Self {
+        Self {
+            bytes: data.len() as u64,
+            crc32: crc32fast::hash(data),
+        }
+    }
+}
+
 impl Manifest {
+    /// `Ok` when the manifest names no capture digest or `actual` matches it.
+    ///
+    /// # Errors
+    /// The words of the mismatch: a capture from another session, or one changed since.
+    pub fn check_capture(&self, actual: CaptureDigest) -> Result<(), String> {
+        match self.capture {
+            Some(want) if want != actual => Err(format!(
+                "the capture is not the one this manifest was written with ({} bytes, CRC-32 \
+                 {:08x}; the manifest says {} bytes, CRC-32 {:08x}): a reader.pcap from another \
+                 session, or one changed since",
+                actual.bytes, actual.crc32, want.bytes, want.crc32
+            )),
+            _ => Ok(()),
+        }
+    }
+
     /// A manifest of this build's format, written now by this tagsight version.
     pub fn new(scene: Option<String>, seed: Option<u64>, created_utc: Timestamp) -> Self {
         Self {
@@ -104,6 +150,7 @@ impl Manifest {
             reader: None,
             camera: None,
             camera_mode: None,
+            capture: None,
             tagsight_version: env!("CARGO_PKG_VERSION").to_owned(),
             created_utc,
         }
@@ -124,6 +171,23 @@ impl Manifest {
             camera_mode: Some(camera_mode),
             ..Self::new(None, None, created_utc)
         }
+    }
+
+    /// Binds the manifest to the capture file at `pcap` (its length and CRC-32), to be written
+    /// once the capture is complete.
+    ///
+    /// # Errors
+    /// The file cannot be read (or is over the capture cap).
+    pub fn bind_capture(&mut self, pcap: &Path) -> std::io::Result<()> {
+        let data = crate::bounded_read::read_capped(pcap, llrp::capture::MAX_CAPTURE_BYTES)?
+            .map_err(|t| {
+                std::io::Error::new(
+                    std::io::ErrorKind::InvalidData,
+                    format!("{} bytes, over the capture cap", t.size),
+                )
+            })?;
+        self.capture = Some(CaptureDigest::of(&data));
+        Ok(())
     }
 
     /// The manifest as TOML text, in the layout the module docs show.
@@ -151,6 +215,14 @@ impl Manifest {
             if let Some(v) = v {
                 t.insert(k.into(), v.clone().into());
             }
+        }
+        if let Some(c) = self.capture {
+            // Lengths past i64::MAX cannot be (a capture is capped at 1 GiB).
+            t.insert(
+                "capture_bytes".into(),
+                i64::try_from(c.bytes).unwrap_or(i64::MAX).into(),
+            );
+            t.insert("capture_crc32".into(), format!("{:08x}", c.crc32).into());
         }
         t.insert(
             "tagsight_version".into(),
@@ -305,6 +377,33 @@ impl Manifest {
                 ))
             }
         };
+        let capture = match (int("capture_bytes")?, string("capture_crc32")?) {
+            (None, None) => None,
+            (Some(bytes), Some(hex)) => {
+                let bytes = u64::try_from(bytes).map_err(|_| {
+                    err(
+                        Some("capture_bytes"),
+                        format!("expected a non-negative integer, found {bytes}"),
+                    )
+                })?;
+                let crc32 = (hex.len() == 8)
+                    .then(|| u32::from_str_radix(&hex, 16).ok())
+                    .flatten()
+                    .ok_or_else(|| {
+                        err(
+                            Some("capture_crc32"),
+                            format!("expected 8 hex digits, found {hex:?}"),
+                        )
+                    })?;
+                Some(CaptureDigest { bytes, crc32 })
+            }
+            (Some(_), None) => {
+                return Err(required("capture_crc32", "with capture_bytes, the CRC-32"))
+            }
+            (None, Some(_)) => {
+                return Err(required("capture_bytes", "with capture_crc32, the length"))
+            }
+        };
         Ok(Self {
             // Both are in 1..=format_version, and format_version fits: checked above against
             // the supported range or below i64::MAX; u32 holds every version worth naming.
@@ -316,6 +415,7 @@ impl Manifest {
             reader: string("reader")?,
             camera: string("camera")?,
             camera_mode: string("camera_mode")?,
+            capture,
             tagsight_version,
             created_utc,
         })
@@ -435,7 +535,7 @@ mod tests {
             let m = Manifest::new(Some("a \"b\".toml".into()), Some(3), t);
             let text = m.to_toml();
             assert!(
-                text.starts_with("format_version = 2\nmin_reader_version = 1\n"),
+                text.starts_with("format_version = 3\nmin_reader_version = 1\n"),
                 "{text}"
             );
             assert_eq!(parse(&text).unwrap(), m, "{text}");
@@ -454,6 +554,24 @@ mod tests {
             "{text}"
         );
         assert_eq!(parse(&text).unwrap(), recorded);
+        // Bound to a capture: both keys written, read back, and checked.
+        let mut bound = recorded.clone();
+        bound.capture = Some(CaptureDigest::of(b"123456789"));
+        let text = bound.to_toml();
+        // CRC-32 (IEEE) of "123456789" is the standard check value cbf43926.
+        assert!(
+            text.contains("capture_bytes = 9\ncapture_crc32 = \"cbf43926\"\n"),
+            "{text}"
+        );
+        let back = parse(&text).unwrap();
+        assert_eq!(back, bound);
+        assert!(back.check_capture(CaptureDigest::of(b"123456789")).is_ok());
+        assert!(back.check_capture(CaptureDigest::of(b"12345678")).is_err());
+        assert!(recorded.check_capture(CaptureDigest::of(b"x")).is_ok());
+        let half = text.replace("capture_crc32 = \"cbf43926\"\n", "");
+        assert!(parse(&half).is_err());
+        let bad = text.replace("cbf43926", "cbf4392");
+        assert!(parse(&bad).is_err());
     }
 
     #[test]
@@ -473,7 +591,7 @@ mod tests {
     fn a_newer_format_is_refused_unless_declared_readable() {
         let newer = GOOD.replace(
             "format_version = 1\nmin_reader_version = 1",
-            "format_version = 3\nmin_reader_version = 3",
+            "format_version = 4\nmin_reader_version = 4",
         );
         let e = parse(&newer).unwrap_err();
         assert!(
@@ -481,16 +599,16 @@ mod tests {
                 e,
                 ReplayError::UnsupportedFormat {
                     key: "min_reader_version",
-                    found: 3,
+                    found: 4,
                     ..
                 }
             ),
             "{e}"
         );
         assert!(e.to_string().contains("needs a newer tagsight"), "{e}");
-        // Version 3 that says version 1 readers can read it: accepted, its new key ignored.
-        let additive = GOOD.replace("format_version = 1", "format_version = 3") + "lens = \"x\"\n";
-        assert_eq!(parse(&additive).unwrap().format_version, 3);
+        // Version 4 that says version 1 readers can read it: accepted, its new key ignored.
+        let additive = GOOD.replace("format_version = 1", "format_version = 4") + "lens = \"x\"\n";
+        assert_eq!(parse(&additive).unwrap().format_version, 4);
     }
 
     #[test]

@@ -154,6 +154,9 @@ impl Session {
             None => None,
         };
         let rfid = rfid::read_capture_file(&pcap)?;
+        manifest
+            .check_capture(rfid.digest)
+            .map_err(|why| layout(format!("{}: {why}", pcap.display())))?;
         if let Some((path, times)) = &frame_times {
             check_frames_meet_reads(path, times, &rfid.reads)?;
         }

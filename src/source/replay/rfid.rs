@@ -202,6 +202,8 @@ impl RfidStats {
 pub struct RfidCapture {
     /// Every read, in timeline order ([`ReplayRead::utc_ns`]).
     pub reads: Vec<ReplayRead>,
+    /// The capture file's length and CRC-32 (checked against the manifest's).
+    pub digest: super::manifest::CaptureDigest,
     /// Counters and problems.
     pub stats: RfidStats,
 }
@@ -273,7 +275,11 @@ pub fn decode_capture(data: &[u8]) -> Result<RfidCapture, llrp::capture::Capture
     }
     stats.reconnects = stats.connections.len().saturating_sub(1);
     reads.sort_by_key(ReplayRead::utc_ns);
-    Ok(RfidCapture { reads, stats })
+    Ok(RfidCapture {
+        reads,
+        stats,
+        digest: super::manifest::CaptureDigest::of(data),
+    })
 }
 
 /// An ADD_ROSPEC the client sent: when, which ROSpec, which hop table it names.
