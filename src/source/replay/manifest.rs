@@ -1,7 +1,7 @@
 //! `manifest.toml`: what a session directory is and which format it is written in.
 //!
 //! ```toml
-//! format_version = 2          # the session format the writer used
+//! format_version = 3          # the session format the writer used
 //! min_reader_version = 1      # the oldest replay format version that reads it correctly
 //! scene = "scenes/conveyor.toml"  # simulated sessions: the scene file (absent for real captures)
 //! seed = 7                    # simulated sessions: the simulator's seed (absent for real captures)
