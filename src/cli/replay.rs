@@ -243,7 +243,15 @@ pub async fn run(args: ReplayArgs) -> Result<(), CliError> {
     if let Some(config) = &args.config {
         let summary =
             super::run::replay(&args.dir, config, args.speed, args.fps, args.no_video).await?;
-        return print_json(&summary);
+        print_json(&summary)?;
+        return if summary.capture_losses.is_empty() {
+            Ok(())
+        } else {
+            Err(CliError::Incomplete {
+                file: args.dir.clone(),
+                losses: summary.capture_losses.join("; "),
+            })
+        };
     }
     let mut shutdown = Shutdown::new().map_err(CliError::Signal)?;
     let stop = StopSignal::new();

@@ -82,6 +82,10 @@ pub struct RunSummary {
     pub reads_out_of_scope: u64,
     /// The final reader-minus-host clock offset estimate, ns.
     pub clock_offset_ns: Option<i64>,
+    /// Replay: what the session's capture lost (damaged records, gaps, bad headers, ...);
+    /// empty when nothing was. `tagsight replay --config` exits 1 after its summary when
+    /// there is anything here.
+    pub capture_losses: Vec<String>,
 }
 
 /// `tagsight run`.
@@ -297,6 +301,7 @@ pub async fn replay(
     let cfg = Config::load(config_path)?;
     let session = Session::open(dir)?;
     refuse_unfit_session(dir, &cfg)?;
+    let capture_losses = session.rfid_stats().losses();
     let video = if no_video {
         VideoMode::Skip
     } else if app::needs_frames(&cfg) {
@@ -305,7 +310,7 @@ pub async fn replay(
         VideoMode::TimesOnly
     };
     let opts = ReplayOptions { video, fps };
-    serve(
+    let mut summary = serve(
         cfg,
         config_path,
         Input::Replay {
@@ -314,7 +319,9 @@ pub async fn replay(
             speed,
         },
     )
-    .await
+    .await?;
+    summary.capture_losses = capture_losses;
+    Ok(summary)
 }
 
 /// A simulated session (one with a `truth.json`) whose scene has no tagged object in view for
