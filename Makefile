@@ -16,6 +16,10 @@
 # make experiments  release build, then `tagsight experiment focus` (thesis Fig. 3.18-3.22, 5 seeds
 #             of 30 s): sessions and files under $(TARGET_DIR)/experiments, the tables into
 #             docs/RESULTS.md, the figures into docs/results/
+# make calibrate  regenerate every file in config/calibration/ through the calibration tools
+#             from simulated calibration sessions with an installer's errors
+#             (`tagsight calibrate all --out config/calibration --seed $(CALIBRATE_SEED)`);
+#             prints each calibration's error against the simulator's truth
 # make phase-offsets  regenerate config/calibration/phase_offsets.toml with the tool itself:
 #             simulate the phase-calibration scene (the conveyor's reader), then
 #             `tagsight calibrate phase-offsets --known-distances` on that session
@@ -47,7 +51,7 @@ TARGET_DIR ?= $(or $(CARGO_TARGET_DIR),target)
 # The binary install-files copies (install builds it first).
 INSTALL_BIN ?= $(TARGET_DIR)/release/tagsight
 
-.PHONY: deps demo test bench fuzz clean release install install-files uninstall phase-offsets experiments
+.PHONY: deps demo test bench fuzz clean release install install-files uninstall phase-offsets calibrate experiments
 
 deps:
 	@missing=""; \
@@ -108,6 +112,15 @@ phase-offsets:
 	  --note "absent), made with: tagsight simulate config/scenes/phase-calibration.toml --out $(PHASE_CAL_DIR)/known-distances" \
 	  --note "Replace it with a calibration of your own reader (config/calibration/README.md)." \
 	  --out config/calibration/phase_offsets.toml
+
+# The simulated calibration sessions are written here (a fixed path, so that the files' headers
+# are reproducible); the seed of the installer's errors.
+CALIBRATE_WORK ?= /tmp/tagsight-calibration
+CALIBRATE_SEED ?= 1
+calibrate:
+	$(CARGO) build --locked --bin tagsight
+	$(TARGET_DIR)/debug/tagsight calibrate all --out config/calibration --seed $(CALIBRATE_SEED) \
+	  --work $(CALIBRATE_WORK) >/dev/null
 
 bench: deps
 	$(CARGO) bench -p llrp --bench decode

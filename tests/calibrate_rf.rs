@@ -70,8 +70,58 @@ fn china_hz(ch: u16) -> f64 {
     920.625e6 + 250e3 * f64::from(ch - 1)
 }
 
+/// Every number in two TOML values, in document order, with the key path: the files the
+/// tools write compared number by number (comments, strings and key order aside).
+fn numbers(v: &toml::Value, path: &str, out: &mut Vec<(String, f64)>) {
+    match v {
+        toml::Value::Float(f) => out.push((path.to_owned(), *f)),
+        toml::Value::Integer(i) => out.push((path.to_owned(), *i as f64)),
+        toml::Value::Array(a) => {
+            for (i, x) in a.iter().enumerate() {
+                numbers(x, &format!("{path}[{i}]"), out);
+            }
+        }
+        toml::Value::Table(t) => {
+            for (k, x) in t {
+                numbers(x, &format!("{path}.{k}"), out);
+            }
+        }
+        _ => {}
+    }
+}
+
+/// Asserts that two TOML files hold the same keys with the same numbers within `tol`.
+fn assert_same_numbers(a: &Path, b: &Path, tol: f64) {
+    let parse =
+        |p: &Path| -> toml::Value { toml::from_str(&std::fs::read_to_string(p).unwrap()).unwrap() };
+    let (mut x, mut y) = (Vec::new(), Vec::new());
+    numbers(&parse(a), "", &mut x);
+    numbers(&parse(b), "", &mut y);
+    assert_eq!(
+        x.iter().map(|(k, _)| k).collect::<Vec<_>>(),
+        y.iter().map(|(k, _)| k).collect::<Vec<_>>(),
+        "{} vs {}",
+        a.display(),
+        b.display()
+    );
+    for ((k, u), (_, v)) in x.iter().zip(&y) {
+        assert!(
+            (u - v).abs() <= tol * (1.0 + u.abs()),
+            "{} vs {}: {k} = {u} vs {v}",
+            a.display(),
+            b.display()
+        );
+    }
+}
+
+/// The belt frame the shipped calibration means (src/sim/install.rs nominal_belt_frame): the
+/// board's, origin on the ROI centre, x along the belt, z down into it.
+fn scene_in_belt_frame(p: [f64; 3]) -> Point3<f64> {
+    tagsight::sim::install::nominal_belt_frame([0.0, 0.0]).inverse() * Point3::from(p)
+}
+
 #[test]
-fn antenna_measurements_reproduce_the_shipped_antennas_within_5_mm() {
+fn the_shipped_antennas_are_the_tools_output_on_the_shipped_tape_measurements() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("antennas.toml");
     let meas = repo("config/calibration/antenna_measurements.toml");
@@ -80,33 +130,41 @@ fn antenna_measurements_reproduce_the_shipped_antennas_within_5_mm() {
         "antennas",
         "--measurements",
         meas.to_str().unwrap(),
+        "--example",
         "--out",
         out.to_str().unwrap(),
     ]);
+    // The shipped file is what the tool makes of the shipped measurements.
+    let shipped = repo("config/calibration/antennas.toml");
+    assert_same_numbers(&out, &shipped, 1e-9);
     let got = AntennaFile::load(&out).unwrap();
-    let shipped = AntennaFile::load(&repo("config/calibration/antennas.toml")).unwrap();
+    assert!(got.example() && AntennaFile::load(&shipped).unwrap().example());
     let scene = Scene::shipped("conveyor").unwrap();
     assert_eq!(got.antennas.len(), scene.reader.antennas.len());
     for a in &scene.reader.antennas {
-        let want = Point3::from(a.position_m);
-        let ship = Point3::from(shipped.get(a.port).unwrap().position_m);
-        assert!((ship - want).norm() < 1e-12, "shipped file vs scene");
+        // Within an installer's error of the scene (seeds 1-8 of `calibrate all`: 3-11 cm;
+        // the tape's 2.4 cm sigma grows through the geometry of Eq. 3.36), and the fit's
+        // residual says the spheres do not quite meet.
+        let want = scene_in_belt_frame(a.position_m);
         let e = got.get(a.port).unwrap();
         let err = (Point3::from(e.position_m) - want).norm();
-        assert!(err < 0.005, "port {}: {err} m off", a.port);
+        assert!(err < 0.15, "port {}: {err} m off", a.port);
         let r = e.residual_rms_m.unwrap();
-        assert!((0.0..0.001).contains(&r), "port {}: residual {r}", a.port);
+        assert!((0.0..0.05).contains(&r), "port {}: residual {r}", a.port);
     }
     let ports = summary["antennas"].as_array().unwrap();
     assert_eq!(ports.len(), 2);
     assert!(ports.iter().all(|p| p["distances"] == 4));
 
-    // The example is what it says it is: the scene's distances rounded to the millimetre.
+    // The measurements are what they say they are: the scene's distances plus a tape's error
+    // (σ 2.43 cm: within 5 σ here), read to the millimetre; never the exact distances.
     let text = std::fs::read_to_string(&meas).unwrap();
     let file: toml::Table = toml::from_str(&text).unwrap();
+    assert_eq!(file["example"].as_bool(), Some(true));
+    let mut off_by_more_than_a_mm = 0;
     for ant in file["antenna"].as_array().unwrap() {
         let port = ant["port"].as_integer().unwrap() as u16;
-        let pos = Point3::from(
+        let pos = scene_in_belt_frame(
             scene
                 .reader
                 .antennas
@@ -125,10 +183,14 @@ fn antenna_measurements_reproduce_the_shipped_antennas_within_5_mm() {
             assert_eq!(c[2], 0.0, "a belt-plane corner");
             let d = m["distance_m"].as_float().unwrap();
             let exact = (pos - Point3::new(c[0], c[1], c[2])).norm();
-            assert!((d - exact).abs() <= 0.0005 + 1e-12, "{d} vs {exact}");
+            assert!((d - exact).abs() <= 0.12, "{d} vs {exact}");
+            if (d - exact).abs() > 0.001 {
+                off_by_more_than_a_mm += 1;
+            }
             assert!(((d * 1000.0).round() - d * 1000.0).abs() < 1e-6, "{d}: mm");
         }
     }
+    assert!(off_by_more_than_a_mm >= 6, "the tape has no error?");
 }
 
 #[test]
@@ -211,6 +273,20 @@ fn known_distances_recover_the_offsets_the_simulator_applied() {
     }
     let pfile = dir.path().join("placements.toml");
     std::fs::write(&pfile, placements).unwrap();
+    // The antennas where the scene has them (world frame, as truth.json's positions): this
+    // checks the method with exact inputs; the shipped files carry an installer's errors.
+    let scene = Scene::load(repo(CAL_SCENE)).unwrap();
+    let mut antennas =
+        String::from("format = \"tagsight-antenna-positions\"\nversion = 1\nframe = \"belt\"\n");
+    for a in &scene.reader.antennas {
+        let p = a.position_m;
+        antennas.push_str(&format!(
+            "[[antenna]]\nport = {}\nposition_m = [{}, {}, {}]\n",
+            a.port, p[0], p[1], p[2]
+        ));
+    }
+    let afile = dir.path().join("antennas.toml");
+    std::fs::write(&afile, antennas).unwrap();
     let out = dir.path().join("phase_offsets.toml");
     let summary = run_json(&[
         "calibrate",
@@ -219,12 +295,12 @@ fn known_distances_recover_the_offsets_the_simulator_applied() {
         "--known-distances",
         pfile.to_str().unwrap(),
         "--antennas",
-        repo("config/calibration/antennas.toml").to_str().unwrap(),
+        afile.to_str().unwrap(),
         "--out",
         out.to_str().unwrap(),
     ]);
     let table = PhaseOffsetTable::load(&out).unwrap();
-    let scene = Scene::load(repo(CAL_SCENE)).unwrap();
+    assert!(!table.example(), "not asked for --example");
     assert_eq!(table.len(), 32, "2 ports x 16 channels");
     let mut worst: f64 = 0.0;
     for port in [1u16, 2] {
@@ -250,24 +326,125 @@ fn known_distances_recover_the_offsets_the_simulator_applied() {
 }
 
 #[test]
-fn the_shipped_phase_offsets_are_the_conveyor_readers() {
+fn the_shipped_phase_offsets_are_the_tools_output_on_the_shipped_placements() {
     // The calibration scene's reader is the conveyor's, key for key...
     let conveyor = Scene::shipped("conveyor").unwrap();
     let cal = Scene::load(repo(CAL_SCENE)).unwrap();
     assert_eq!(cal.reader, conveyor.reader);
-    // ... and the shipped table, made by `make phase-offsets`, holds its offsets.
-    let table = PhaseOffsetTable::load(&repo("config/calibration/phase_offsets.toml")).unwrap();
+    // ... the shipped table is what the tool makes of the calibration scene's session with
+    // the shipped placements and antennas (as `calibrate all` made it) ...
+    let dir = tempfile::tempdir().unwrap();
+    let session = dir.path().join("known-distances");
+    simulate(&session, &[]);
+    let out = dir.path().join("phase_offsets.toml");
+    run_json(&[
+        "calibrate",
+        "phase-offsets",
+        session.to_str().unwrap(),
+        "--known-distances",
+        repo("config/calibration/phase_calibration_placements.toml")
+            .to_str()
+            .unwrap(),
+        "--antennas",
+        repo("config/calibration/antennas.toml").to_str().unwrap(),
+        "--example",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    let shipped = repo("config/calibration/phase_offsets.toml");
+    assert_same_numbers(&out, &shipped, 1e-9);
+    let table = PhaseOffsetTable::load(&shipped).unwrap();
+    assert!(table.example());
     assert_eq!(table.len(), 32);
+    // ... and it is off the simulator's offsets by what the installer's errors make of it: a
+    // distance error δ (antennas up to ~10 cm, the rig ~1 cm) shifts every channel of a port
+    // by about 4πfδ/c alike, so the error is nearly one constant per port (spread across
+    // the 16 channels below 0.05 rad: 4π · 3.75 MHz · 0.1 m / c = 0.016 rad), whatever its size.
     for port in [1u16, 2] {
-        for ch in 1..=16u16 {
-            let f = china_hz(ch);
-            let got = table.offset(port, ch, f).unwrap();
-            let err = mod_pi_err(got, true_offset(&conveyor, port, f));
-            assert!(err < 0.01, "port {port} channel {ch}: {err} rad off");
-        }
+        let errs: Vec<f64> = (1..=16u16)
+            .map(|ch| {
+                let f = china_hz(ch);
+                table.offset(port, ch, f).unwrap() - true_offset(&conveyor, port, f)
+            })
+            .collect();
+        let first = errs[0];
+        let spread = errs
+            .iter()
+            .map(|e| {
+                let d = (e - first).rem_euclid(PI);
+                d.min(PI - d)
+            })
+            .fold(0.0, f64::max);
+        println!(
+            "shipped offsets, port {port}: error {:.3} rad mod pi, spread over channels {spread:.4} rad",
+            mod_pi_err(first, 0.0)
+        );
+        assert!(spread < 0.05, "port {port}: spread {spread} rad");
     }
-    let text = std::fs::read_to_string(repo("config/calibration/phase_offsets.toml")).unwrap();
-    assert!(text.contains("make phase-offsets") && text.contains("# Command: "));
+    let text = std::fs::read_to_string(&shipped).unwrap();
+    assert!(text.contains("calibrate all") && text.contains("# Command: "));
+}
+
+#[test]
+fn calibrate_all_regenerates_the_shipped_files_and_prints_their_errors() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("calibration");
+    let work = dir.path().join("work");
+    let phase_scene = repo(CAL_SCENE);
+    let summary = run_json(&[
+        "calibrate",
+        "all",
+        "--out",
+        out.to_str().unwrap(),
+        "--work",
+        work.to_str().unwrap(),
+        "--seed",
+        "1",
+        "--phase-scene",
+        phase_scene.to_str().unwrap(),
+    ]);
+    for f in [
+        "camera.toml",
+        "belt_plane.toml",
+        "antenna_measurements.toml",
+        "antennas.toml",
+        "phase_calibration_placements.toml",
+        "phase_offsets.toml",
+    ] {
+        let made = out.join(f);
+        let text = std::fs::read_to_string(&made).unwrap();
+        assert!(
+            text.contains("Example calibration made from a simulated session; replace it"),
+            "{f}"
+        );
+        assert!(text.contains("example = true"), "{f}");
+        // The same numbers as the shipped file (OpenCV's and our arithmetic, same inputs).
+        assert_same_numbers(&made, &repo("config/calibration").join(f), 1e-6);
+    }
+    let e = &summary["error_vs_truth"];
+    for key in [
+        &e["camera"]["fx_px"],
+        &e["camera"]["distortion_worst_px"],
+        &e["belt_plane"]["camera_position_m"],
+        &e["belt_plane"]["box_top_on_belt_worst_m"],
+        &e["antennas"]["1"]["error_m"],
+        &e["antennas"]["2"]["error_m"],
+        &e["phase_offsets"]["1"]["median_rad"],
+        &e["phase_offsets"]["2"]["median_rad"],
+    ] {
+        assert!(key.as_f64().is_some_and(f64::is_finite), "{e}");
+    }
+    // Bad input: a seed that is not a number, a phase scene that is not there.
+    let bad = Command::new(common::BIN)
+        .args(["calibrate", "all", "--out"])
+        .arg(dir.path().join("x"))
+        .args(["--work"])
+        .arg(dir.path().join("w"))
+        .args(["--phase-scene", "/nonexistent/scene.toml"])
+        .output()
+        .unwrap();
+    assert!(!bad.status.success());
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("/nonexistent/scene.toml"));
 }
 
 /// The reflector plan of the calibration scene: the reference, then `positions` sessions with

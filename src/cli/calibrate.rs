@@ -9,6 +9,12 @@
 //!   the belt plane from one image of a checkerboard lying on it
 //!   ([`crate::vision::calibrate::calibrate_belt`]).
 //!
+//! - `calibrate all --out DIR [--seed N]`: every example file from simulated calibration
+//!   sessions ([`super::calibrate_all`]).
+//!
+//! `--example` marks a file `example = true` (made from a simulated session); `--note TEXT`
+//! adds a line to its comment header, which also gives the command line.
+//!
 //! `COLSxROWS` counts **inner corners** (a 10 x 7-square board is `9x6`). Each writes its file
 //! (TOML, layout in [`crate::vision::calibrate`]) and prints a JSON summary on stdout (the
 //! reprojection error, the views used and rejected). The RF calibrations (antenna positions,
@@ -48,6 +54,9 @@ pub enum CalibrateTarget {
     /// The hardware phase offset per antenna and channel (thesis Eq. 3.34-3.35) from
     /// calibration sessions.
     PhaseOffsets(super::calibrate_rf::PhaseOffsetsArgs),
+    /// Every example calibration file, from simulated calibration sessions of the conveyor
+    /// scene with an installer's errors; prints each calibration's error against the truth.
+    All(super::calibrate_all::AllArgs),
 }
 
 /// The checkerboard, as both calibrations take it.
@@ -87,6 +96,13 @@ pub struct CameraArgs {
     /// The board.
     #[command(flatten)]
     pub board: BoardArgs,
+    /// Mark the file as an example calibration (`example = true`): made from a simulated
+    /// session, to be replaced with one's own.
+    #[arg(long)]
+    pub example: bool,
+    /// A line for the file's comment header (repeatable), e.g. how the views were made.
+    #[arg(long, value_name = "TEXT")]
+    pub note: Vec<String>,
     /// The calibration file to write (TOML).
     #[arg(long, value_name = "FILE")]
     pub out: PathBuf,
@@ -104,6 +120,13 @@ pub struct BeltArgs {
     /// The board.
     #[command(flatten)]
     pub board: BoardArgs,
+    /// Mark the file as an example calibration (`example = true`): made from a simulated
+    /// session, to be replaced with one's own.
+    #[arg(long)]
+    pub example: bool,
+    /// A line for the file's comment header (repeatable), e.g. how the views were made.
+    #[arg(long, value_name = "TEXT")]
+    pub note: Vec<String>,
     /// The belt calibration file to write (TOML).
     #[arg(long, value_name = "FILE")]
     pub out: PathBuf,
@@ -121,6 +144,7 @@ pub fn run(args: &CalibrateArgs) -> Result<(), CliError> {
         CalibrateTarget::Belt(a) => belt(a)?,
         CalibrateTarget::Antennas(a) => super::calibrate_rf::antennas(a)?,
         CalibrateTarget::PhaseOffsets(a) => super::calibrate_rf::phase_offsets(a)?,
+        CalibrateTarget::All(a) => super::calibrate_all::run(a)?,
     };
     println!("{summary}");
     Ok(())
@@ -150,7 +174,31 @@ pub fn image_files(dir: &Path) -> Result<Vec<PathBuf>, CalibrationError> {
     Ok(files)
 }
 
-fn camera(a: &CameraArgs) -> Result<serde_json::Value, CliError> {
+/// The header of a file written by `calibrate camera|belt`: the example note when `example`,
+/// the notes, the command line.
+pub fn file_header(example: bool, notes: &[String], command: &str) -> Vec<String> {
+    let mut h = Vec::new();
+    if example {
+        h.push(EXAMPLE_NOTE.to_string());
+    }
+    h.extend(notes.iter().cloned());
+    h.push(format!("Command: {command}"));
+    h
+}
+
+/// The note an example calibration file carries beside `example = true`.
+pub const EXAMPLE_NOTE: &str =
+    "Example calibration made from a simulated session; replace it with your own.";
+
+fn board_flags(b: &BoardArgs) -> String {
+    format!("--board {} --square-mm {}", b.board, b.square_mm)
+}
+
+/// `calibrate camera`: the views, Zhang's method, the file written, the summary returned.
+///
+/// # Errors
+/// As [`run`].
+pub fn camera(a: &CameraArgs) -> Result<serde_json::Value, CliError> {
     let board = Board::parse(&a.board.board, a.board.square_mm)?;
     let mut cal = CameraCalibrator::new(board)?;
     let source;
@@ -197,8 +245,26 @@ fn camera(a: &CameraArgs) -> Result<serde_json::Value, CliError> {
             "give --images DIR or --session DIR".into(),
         )));
     }
-    let result = cal.calibrate(a.fix_k3)?;
-    result.save(&a.out)?;
+    let mut result = cal.calibrate(a.fix_k3)?;
+    result.example = a.example;
+    let input = match (&a.images, &a.session) {
+        (Some(d), _) => format!("--images {}", d.display()),
+        (None, Some(d)) => format!(
+            "--session {} --every {} --max-views {}",
+            d.display(),
+            a.every,
+            a.max_views
+        ),
+        (None, None) => String::new(),
+    };
+    let command = format!(
+        "tagsight calibrate camera {input} {}{}{} --out {}",
+        board_flags(&a.board),
+        if a.fix_k3 { " --fix-k3" } else { "" },
+        if a.example { " --example" } else { "" },
+        a.out.display()
+    );
+    result.save_with_header(&a.out, &file_header(a.example, &a.note, &command))?;
     let max_tilt = result.views.iter().map(|v| v.tilt_deg).fold(0.0, f64::max);
     if result.weak_geometry() {
         tracing::warn!(
@@ -220,13 +286,26 @@ fn camera(a: &CameraArgs) -> Result<serde_json::Value, CliError> {
     }))
 }
 
-fn belt(a: &BeltArgs) -> Result<serde_json::Value, CliError> {
+/// `calibrate belt`: the board found, solvePnP, the file written, the summary returned.
+///
+/// # Errors
+/// As [`run`].
+pub fn belt(a: &BeltArgs) -> Result<serde_json::Value, CliError> {
     let board = Board::parse(&a.board.board, a.board.square_mm)?;
     let camera = CameraCalibration::load(&a.intrinsics)?;
     let img = read_image(&a.image)?;
     let name = a.image.display().to_string();
-    let result: BeltCalibration = calibrate_belt(&img, &name, &camera.intrinsics, &board)?;
-    result.save(&a.out)?;
+    let mut result: BeltCalibration = calibrate_belt(&img, &name, &camera.intrinsics, &board)?;
+    result.example = a.example;
+    let command = format!(
+        "tagsight calibrate belt --image {} --intrinsics {} {}{} --out {}",
+        a.image.display(),
+        a.intrinsics.display(),
+        board_flags(&a.board),
+        if a.example { " --example" } else { "" },
+        a.out.display()
+    );
+    result.save_with_header(&a.out, &file_header(a.example, &a.note, &command))?;
     let c = result.camera_in_plane_m;
     Ok(json!({
         "calibration": "belt",

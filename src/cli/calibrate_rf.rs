@@ -88,6 +88,13 @@ pub struct AntennasArgs {
     /// The tape measurements: per port, corners (belt frame) and their distances.
     #[arg(long, value_name = "FILE")]
     pub measurements: PathBuf,
+    /// Mark the file as an example calibration (`example = true`): made from a simulated
+    /// session, to be replaced with one's own.
+    #[arg(long)]
+    pub example: bool,
+    /// A line for the file's comment header (repeatable), e.g. how the distances were taken.
+    #[arg(long, value_name = "TEXT")]
+    pub note: Vec<String>,
     /// The antenna-position file to write (`antennas.toml`).
     #[arg(long, value_name = "FILE")]
     pub out: PathBuf,
@@ -101,7 +108,23 @@ pub struct AntennasArgs {
 pub fn antennas(a: &AntennasArgs) -> Result<serde_json::Value, RfCalibrateError> {
     let file = MeasurementFile::load(&a.measurements)?;
     let located = file.locate()?;
-    measurements::antenna_file(&located).save(&a.out)?;
+    let mut positions = measurements::antenna_file(&located);
+    positions.example = a.example;
+    let command = format!(
+        "tagsight calibrate antennas --measurements {}{} --out {}",
+        a.measurements.display(),
+        if a.example { " --example" } else { "" },
+        a.out.display()
+    );
+    let mut header = vec![
+        "Reader antenna positions (thesis Sec. 3.4.3, Eq. 3.36: each antenna's casing centre by"
+            .to_string(),
+        "least squares on spheres from tape-measured distances), metres, in the belt frame of"
+            .to_string(),
+        "belt_plane.toml.".to_string(),
+    ];
+    header.extend(super::calibrate::file_header(a.example, &a.note, &command));
+    positions.save_with_header(&a.out, &crate::vision::calibrate::comment_block(&header))?;
     let ports: Vec<_> = located
         .iter()
         .map(|l| {
@@ -149,6 +172,10 @@ pub struct PhaseOffsetsArgs {
     /// A line for the table's comment header (repeatable), e.g. how the sessions were made.
     #[arg(long, value_name = "TEXT")]
     pub note: Vec<String>,
+    /// Mark the table as an example calibration (`example = true`): made from a simulated
+    /// session, to be replaced with one's own.
+    #[arg(long)]
+    pub example: bool,
     /// The table to write (TOML, PhaseOffsetTable format 1).
     #[arg(long, value_name = "FILE")]
     pub out: PathBuf,
@@ -198,6 +225,9 @@ fn command_line(a: &PhaseOffsetsArgs) -> String {
     }
     if let Some(p) = &a.antennas {
         let _ = write!(command, " --antennas {}", p.display());
+    }
+    if a.example {
+        command.push_str(" --example");
     }
     let _ = write!(command, " --out {}", a.out.display());
     command
@@ -270,13 +300,14 @@ fn phase_offsets_reflector(
             },
         }));
     }
+    table.set_example(a.example);
     let cal = OffsetCalibration { table, fits };
     let described: Vec<String> = opened.iter().map(|(n, s)| describe(n, s, None)).collect();
     let header = table_header(
         "the reflector method (thesis Eq. 3.16-3.33, then Eq. 3.34-3.35)",
         &command_line(a),
         &described,
-        &a.note,
+        &notes(a),
     );
     write_table(&a.out, &header, &cal.table)?;
     Ok(json!({
@@ -324,12 +355,13 @@ fn phase_offsets_known(
         }));
         described.push(describe(&name, &session, Some(used)));
     }
-    let cal = hardware_offsets_from_known_distances(&samples)?;
+    let mut cal = hardware_offsets_from_known_distances(&samples)?;
+    cal.table.set_example(a.example);
     let header = table_header(
         "known distances (thesis Eq. 3.34-3.35)",
         &command_line(a),
         &described,
-        &a.note,
+        &notes(a),
     );
     write_table(&a.out, &header, &cal.table)?;
     Ok(json!({
@@ -342,6 +374,16 @@ fn phase_offsets_known(
         "ports": port_summary(&cal),
         "entries": entries_json(&cal),
     }))
+}
+
+/// The table header's notes: the example note first when `--example`.
+fn notes(a: &PhaseOffsetsArgs) -> Vec<String> {
+    let mut n = Vec::new();
+    if a.example {
+        n.push(super::calibrate::EXAMPLE_NOTE.to_string());
+    }
+    n.extend(a.note.iter().cloned());
+    n
 }
 
 /// The comment block at the top of a written table.

@@ -17,6 +17,7 @@
 //! Data goes to stdout, one record a line; logs and diagnostics go to stderr.
 
 pub mod calibrate;
+pub mod calibrate_all;
 pub mod calibrate_rf;
 pub mod check_config;
 pub mod decode;

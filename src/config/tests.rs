@@ -938,54 +938,73 @@ fn the_shipped_gantry_file_documents_every_key() {
 }
 
 #[test]
-fn the_shipped_calibration_is_the_conveyor_scenes() {
+fn the_shipped_calibration_is_within_an_installers_error_of_the_conveyor_scene() {
+    // The files are tool-made from simulated sessions with an installer's errors (`tagsight
+    // calibrate all`, src/sim/install.rs), so they hold the scene's values only up to those
+    // errors: the bounds below are what the installer's errors allow (seeds 1-8 of `calibrate
+    // all` measured when written: fx within 1.5 px, principal point within 2.1 px, distortion
+    // within 0.45 px, camera within 6.3 mm and 1.8 deg of where the belt frame meant it,
+    // antennas within 11.3 cm), and each file says it is an example.
     use crate::fusion::focus::calibration::AntennaFile;
+    use crate::fusion::focus::offsets::PhaseOffsetTable;
+    use crate::sim::install::{distortion_difference_px, nominal_belt_frame};
     use crate::vision::calibrate::{BeltCalibration, CameraCalibration};
     use nalgebra::{Point3, Rotation3, Vector3};
     let scene = crate::sim::scene::Scene::shipped("conveyor").unwrap();
     let cal = shipped("calibration");
     let camera = CameraCalibration::load(&cal.join("camera.toml")).unwrap();
+    assert!(camera.example());
     let i = scene.camera.intrinsics;
     let k = camera.intrinsics;
     assert_eq!(
-        (k.width, k.height, k.fx, k.fy, k.cx, k.cy, k.distortion),
-        (
-            scene.camera.width,
-            scene.camera.height,
-            i.fx,
-            i.fy,
-            i.cx,
-            i.cy,
-            i.distortion
-        )
+        (k.width, k.height),
+        (scene.camera.width, scene.camera.height)
     );
-    // belt_plane: belt (world) frame -> camera frame. The camera sits at the scene's eye point,
-    // looks at its look-at point along +z, and the scene's image-up is camera -y.
+    assert!(
+        (k.fx - i.fx).abs() < 4.0 && (k.fy - i.fy).abs() < 4.0,
+        "{k:?}"
+    );
+    assert!(
+        (k.cx - i.cx).abs() < 4.0 && (k.cy - i.cy).abs() < 4.0,
+        "{k:?}"
+    );
+    let d = distortion_difference_px(k.distortion, &i, k.width, k.height);
+    assert!(d < 1.0, "distortion {d} px off");
+    assert!(!camera.views.is_empty() && camera.rms_reprojection_px < 0.3);
+    // The belt frame is the board's (z down into the belt, src/sim/install.rs
+    // nominal_belt_frame): the camera 1.8 m above it, looking along its +z.
     let belt = BeltCalibration::load(&cal.join("belt_plane.toml")).unwrap();
-    assert_eq!(belt.intrinsics, camera.intrinsics);
-    let (rot, tv): (Rotation3<f64>, Vector3<f64>) = belt.plane.rt().unwrap();
+    assert!(belt.example());
+    assert_eq!(
+        (belt.intrinsics.width, belt.intrinsics.height),
+        (k.width, k.height)
+    );
+    let (rot, _): (Rotation3<f64>, Vector3<f64>) = belt.plane.rt().unwrap();
     let from_rvec = Rotation3::from_scaled_axis(Vector3::from(belt.rvec));
     assert!((from_rvec.matrix() - rot.matrix()).norm() < 1e-9);
-    let pose = &scene.camera.pose;
-    let eye = rot.inverse() * (-tv);
-    let want = Vector3::from(pose.position_m);
+    let nominal = nominal_belt_frame([0.0, 0.0]);
+    let eye = nominal.inverse() * Point3::from(scene.camera.pose.position_m);
+    let got = Vector3::from(belt.camera_in_plane_m);
     assert!(
-        (eye - want).norm() < 1e-9,
-        "camera at {eye:?}, scene says {want:?}"
+        (got - eye.coords).norm() < 0.02,
+        "camera at {got:?}, meant {eye:?}"
     );
-    assert!((Vector3::from(belt.camera_in_plane_m) - want).norm() < 1e-9);
-    let look = rot * Point3::from(pose.look_at_m).coords + tv;
-    assert!(
-        look.x.abs() < 1e-9 && look.y.abs() < 1e-9 && look.z > 0.0,
-        "{look:?}"
-    );
-    let up = rot * Vector3::from(pose.up);
-    assert!((up - Vector3::new(0.0, -1.0, 0.0)).norm() < 1e-9, "{up:?}");
-    // Antenna positions, port by port.
+    let view = rot * Vector3::z();
+    assert!(view.z > 0.999, "belt +z is not along the view: {view:?}");
+    // Antenna positions, port by port, against the scene's in the belt frame meant.
     let ants = AntennaFile::load(&cal.join("antennas.toml")).unwrap();
+    assert!(ants.example());
     assert_eq!(ants.antennas.len(), scene.reader.antennas.len());
     for a in &scene.reader.antennas {
-        let got = ants.get(a.port).unwrap();
-        assert_eq!(got.position_m, a.position_m, "port {}", a.port);
+        let want = nominal.inverse() * Point3::from(a.position_m);
+        let got = Point3::from(ants.get(a.port).unwrap().position_m);
+        assert!(
+            (got - want).norm() < 0.15,
+            "port {}: {got} vs {want}",
+            a.port
+        );
     }
+    let table = PhaseOffsetTable::load(&cal.join("phase_offsets.toml")).unwrap();
+    assert!(table.example());
+    assert_eq!(table.len(), 32);
 }

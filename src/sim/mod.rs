@@ -8,6 +8,8 @@
 //!   reporting: sign, π ambiguity, quantisation, noise (R420 notes).
 //! - [`field`]: the emulator's tag field during a simulation: scheduler + channel over a
 //!   moving world.
+//! - [`install`]: simulated calibration sessions with an installer's errors (checkerboard
+//!   views, a belt photo, tape measurements, a hand-placed tag rig) for `calibrate all`.
 //! - [`jpeg`]: the simulated camera's MJPG encoder (TurboJPEG, a webcam's settings).
 //! - [`rf_world`]: the scene as the RF side sees it (antennas, tags, reflectors, obstacles).
 //! - [`scene`]: the TOML scene schema, the shipped scenes (`config/scenes/`), `--set`
@@ -23,6 +25,7 @@ pub mod avi;
 pub mod camera;
 pub mod channel;
 pub mod field;
+pub mod install;
 pub mod jpeg;
 pub mod render;
 pub mod rf_world;

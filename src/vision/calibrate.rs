@@ -26,6 +26,7 @@
 //! ```toml
 //! format = "tagsight-camera-calibration"
 //! version = 1
+//! example = true                 # optional: an example made from a simulated session
 //! rms_reprojection_px = 0.21     # calibrateCamera's RMS over every corner of every view
 //! fix_k3 = false
 //! rejected = ["img_07.png"]      # views where the board was not found
@@ -48,7 +49,7 @@
 //! ```
 //!
 //! Belt (`tagsight calibrate belt --out FILE`): `format = "tagsight-belt-calibration"`,
-//! `version`, `image`, `reprojection_rms_px`, `camera_in_plane_m` (the optical centre in the
+//! `version`, `example` (optional, as the camera file's), `image`, `reprojection_rms_px`, `camera_in_plane_m` (the optical centre in the
 //! board frame, metres), `[intrinsics]` (a copy, so this one file suffices for pixel -> world),
 //! `[board]`, `[plane]` (`rotation` = R as three rows, board -> camera, and `translation_m` =
 //! t, with X_c = R X_p + t), `rvec` (R as a Rodrigues vector) and `[[corners]]` (`index`,
@@ -400,6 +401,10 @@ pub struct CameraCalibration {
     pub format: String,
     /// [`CALIBRATION_FORMAT_VERSION`] when written.
     pub version: u32,
+    /// `true` in an example calibration made from a simulated session (`tagsight calibrate
+    /// all`), to be replaced with one's own; absent (false) in a real one. See `example()`.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub example: bool,
     /// RMS reprojection error over every corner of every used view, pixels.
     pub rms_reprojection_px: f64,
     /// Whether k3 was held at 0.
@@ -594,6 +599,7 @@ impl CameraCalibrator {
         Ok(CameraCalibration {
             format: CAMERA_FORMAT.into(),
             version: CALIBRATION_FORMAT_VERSION,
+            example: false,
             rms_reprojection_px: rms,
             fix_k3,
             rejected: self.rejected.clone(),
@@ -624,6 +630,10 @@ pub struct BeltCalibration {
     pub format: String,
     /// [`CALIBRATION_FORMAT_VERSION`] when written.
     pub version: u32,
+    /// `true` in an example calibration made from a simulated session (`tagsight calibrate
+    /// all`), to be replaced with one's own; absent (false) in a real one. See `example()`.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub example: bool,
     /// The image the board was found in.
     pub image: String,
     /// RMS distance between detected and reprojected corners, pixels.
@@ -771,6 +781,7 @@ pub fn calibrate_belt(
     Ok(BeltCalibration {
         format: BELT_FORMAT.into(),
         version: CALIBRATION_FORMAT_VERSION,
+        example: false,
         image: name.into(),
         reprojection_rms_px: rms,
         camera_in_plane_m,
@@ -782,16 +793,33 @@ pub fn calibrate_belt(
     })
 }
 
-/// Writes `value` as TOML to `path`.
-fn save_toml<T: serde::Serialize>(value: &T, path: &Path) -> Result<(), CalibrationError> {
-    let text = toml::to_string_pretty(value).map_err(|e| CalibrationError::File {
+/// Writes `value` as TOML to `path`, after `header` (each line written as a `# ` comment).
+fn save_toml<T: serde::Serialize>(
+    value: &T,
+    path: &Path,
+    header: &[String],
+) -> Result<(), CalibrationError> {
+    let body = toml::to_string_pretty(value).map_err(|e| CalibrationError::File {
         path: path.to_path_buf(),
         problem: format!("cannot serialise: {e}"),
     })?;
+    let text = format!("{}{body}", comment_block(header));
     std::fs::write(path, text).map_err(|source| CalibrationError::Write {
         path: path.to_path_buf(),
         source,
     })
+}
+
+/// `lines` as a TOML comment block (`# ` before each line, a line break in one starts a new
+/// comment line), empty for no lines.
+pub fn comment_block(lines: &[String]) -> String {
+    let mut out = String::new();
+    for line in lines.iter().flat_map(|l| l.lines()) {
+        out.push_str(if line.is_empty() { "#" } else { "# " });
+        out.push_str(line);
+        out.push('\n');
+    }
+    out
 }
 
 /// Reads a calibration file: size-capped, TOML, the expected `format`, a supported `version`.
@@ -839,7 +867,21 @@ impl CameraCalibration {
     /// # Errors
     /// [`CalibrationError::Write`].
     pub fn save(&self, path: &Path) -> Result<(), CalibrationError> {
-        save_toml(self, path)
+        save_toml(self, path, &[])
+    }
+
+    /// Writes the file after a comment header (each of `header` a `# ` line).
+    ///
+    /// # Errors
+    /// [`CalibrationError::Write`].
+    pub fn save_with_header(&self, path: &Path, header: &[String]) -> Result<(), CalibrationError> {
+        save_toml(self, path, header)
+    }
+
+    /// Whether this is an example calibration (`example = true`: made from a simulated
+    /// session by `tagsight calibrate all`), not a calibration of the user's own hardware.
+    pub fn example(&self) -> bool {
+        self.example
     }
 
     /// Reads and checks a camera calibration file.
@@ -865,7 +907,21 @@ impl BeltCalibration {
     /// # Errors
     /// [`CalibrationError::Write`].
     pub fn save(&self, path: &Path) -> Result<(), CalibrationError> {
-        save_toml(self, path)
+        save_toml(self, path, &[])
+    }
+
+    /// Writes the file after a comment header (each of `header` a `# ` line).
+    ///
+    /// # Errors
+    /// [`CalibrationError::Write`].
+    pub fn save_with_header(&self, path: &Path, header: &[String]) -> Result<(), CalibrationError> {
+        save_toml(self, path, header)
+    }
+
+    /// Whether this is an example calibration (`example = true`: made from a simulated
+    /// session by `tagsight calibrate all`), not a calibration of the user's own hardware.
+    pub fn example(&self) -> bool {
+        self.example
     }
 
     /// Reads and checks a belt calibration file.

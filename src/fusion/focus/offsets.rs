@@ -8,6 +8,7 @@
 //!
 //! ```toml
 //! format = 1
+//! example = true        # optional: an example made from a simulated session (`example()`)
 //! [[offset]]
 //! antenna = 1
 //! channel = 1
@@ -52,6 +53,7 @@ pub struct OffsetEntry {
 #[serde(try_from = "OffsetFile", into = "OffsetFile")]
 pub struct PhaseOffsetTable {
     entries: BTreeMap<(u16, u16), OffsetEntry>,
+    example: bool,
 }
 
 /// The on-disk shape.
@@ -59,6 +61,8 @@ pub struct PhaseOffsetTable {
 #[serde(deny_unknown_fields)]
 struct OffsetFile {
     format: u32,
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    example: bool,
     #[serde(default, rename = "offset")]
     offsets: Vec<OffsetEntry>,
 }
@@ -102,6 +106,17 @@ impl PhaseOffsetTable {
         let entry = checked(entry).map_err(OffsetTableError::Invalid)?;
         self.entries.insert((entry.antenna, entry.channel), entry);
         Ok(())
+    }
+
+    /// Whether this is an example table (`example = true` in the file: made from a simulated
+    /// session by `tagsight calibrate all`), not a calibration of the user's own reader.
+    pub fn example(&self) -> bool {
+        self.example
+    }
+
+    /// Marks (or unmarks) the table as an example ([`Self::example`]).
+    pub fn set_example(&mut self, example: bool) {
+        self.example = example;
     }
 
     /// The entry for `(antenna, channel)`, or `None` when the table lacks it.
@@ -253,7 +268,10 @@ impl TryFrom<OffsetFile> for PhaseOffsetTable {
             }
         }
         if problems.is_empty() {
-            Ok(Self { entries })
+            Ok(Self {
+                entries,
+                example: file.example,
+            })
         } else {
             Err(problems.join("; "))
         }
@@ -264,6 +282,7 @@ impl From<PhaseOffsetTable> for OffsetFile {
     fn from(t: PhaseOffsetTable) -> Self {
         OffsetFile {
             format: OFFSET_TABLE_FORMAT,
+            example: t.example,
             offsets: t.entries.into_values().collect(),
         }
     }

@@ -6,6 +6,7 @@
 //! ```toml
 //! format = "tagsight-antenna-positions"
 //! version = 1
+//! example = true                 # optional: an example made from a simulated session
 //! frame = "belt"                 # the frame of belt_plane.toml (the checkerboard's)
 //! [[antenna]]
 //! port = 1
@@ -55,6 +56,10 @@ pub struct AntennaFile {
     pub format: String,
     /// [`ANTENNA_FILE_VERSION`].
     pub version: u32,
+    /// `true` in an example made from a simulated session (`tagsight calibrate all`), to be
+    /// replaced with one's own; absent (false) otherwise.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub example: bool,
     /// Always [`ANTENNA_FILE_FRAME`].
     pub frame: String,
     /// The antennas.
@@ -98,6 +103,7 @@ impl AntennaFile {
         Self {
             format: ANTENNA_FILE_FORMAT.into(),
             version: ANTENNA_FILE_VERSION,
+            example: false,
             frame: ANTENNA_FILE_FRAME.into(),
             antennas,
         }
@@ -170,6 +176,14 @@ impl AntennaFile {
     /// # Errors
     /// [`AntennaFileError::Io`]; [`AntennaFileError::Invalid`] when the content has problems.
     pub fn save(&self, path: &Path) -> Result<(), AntennaFileError> {
+        self.save_with_header(path, "")
+    }
+
+    /// Writes the file after `header` (already TOML comment lines, or empty).
+    ///
+    /// # Errors
+    /// As [`AntennaFile::save`].
+    pub fn save_with_header(&self, path: &Path, header: &str) -> Result<(), AntennaFileError> {
         let problems = self.problems();
         if !problems.is_empty() {
             return Err(AntennaFileError::Invalid {
@@ -177,14 +191,21 @@ impl AntennaFile {
                 problems,
             });
         }
-        let text = toml::to_string_pretty(self).map_err(|e| AntennaFileError::Invalid {
+        let body = toml::to_string_pretty(self).map_err(|e| AntennaFileError::Invalid {
             path: path.to_path_buf(),
             problems: vec![format!("cannot serialise: {e}")],
         })?;
+        let text = format!("{header}{body}");
         std::fs::write(path, text).map_err(|source| AntennaFileError::Io {
             path: path.to_path_buf(),
             source,
         })
+    }
+
+    /// Whether this is an example (`example = true`: made from a simulated session by
+    /// `tagsight calibrate all`), not a measurement of the user's own installation.
+    pub fn example(&self) -> bool {
+        self.example
     }
 
     /// The entry for `port`.

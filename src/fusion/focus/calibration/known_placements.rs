@@ -79,6 +79,10 @@ pub struct KnownDistancesFile {
     pub format: String,
     /// [`KNOWN_DISTANCES_VERSION`].
     pub version: u32,
+    /// `true` in an example made from a simulated session (`tagsight calibrate all`), to be
+    /// replaced with one's own; absent (false) otherwise.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub example: bool,
     /// The placements.
     #[serde(rename = "placement", default)]
     pub placements: Vec<Placement>,
@@ -203,6 +207,12 @@ impl KnownDistancesFile {
     /// As [`input_file::read_text`] and [`Self::parse`].
     pub fn load(path: &Path) -> Result<Self, InputFileError> {
         input_file::load_checked(path, Self::problems)
+    }
+
+    /// Whether this is an example (`example = true`: made from a simulated session by
+    /// `tagsight calibrate all`), not a measurement of the user's own installation.
+    pub fn example(&self) -> bool {
+        self.example
     }
 
     /// Whether any placement gives a position (and so needs the antenna file).

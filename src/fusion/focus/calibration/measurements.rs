@@ -69,6 +69,10 @@ pub struct MeasurementFile {
     pub format: String,
     /// [`MEASUREMENTS_VERSION`].
     pub version: u32,
+    /// `true` in an example made from a simulated session (`tagsight calibrate all`), to be
+    /// replaced with one's own; absent (false) otherwise.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub example: bool,
     /// Always `"belt"`.
     pub frame: String,
     /// The antennas.
@@ -163,6 +167,12 @@ impl MeasurementFile {
     /// As [`input_file::read_text`] and [`Self::parse`].
     pub fn load(path: &Path) -> Result<Self, InputFileError> {
         input_file::load_checked(path, Self::problems)
+    }
+
+    /// Whether this is an example (`example = true`: made from a simulated session by
+    /// `tagsight calibrate all`), not a measurement of the user's own installation.
+    pub fn example(&self) -> bool {
+        self.example
     }
 
     /// Eq. 3.36 for every antenna, in file order.
