@@ -1,11 +1,13 @@
 //! The accuracy floor of RF-Focus, end to end: a simulated conveyor session (the thesis' Sec.
 //! 3.5.4 setup: five tagged boxes through the ROI, ten false-positive tags outside it), the
 //! demo configuration's focus task run over it by replay through the daemon's graph, judged
-//! against the simulator's `truth.json` by `tagsight eval`. The floors are conservative, well
-//! below what the experiment runner measures (docs/RESULTS.md), so that they hold for any
-//! honest change and fail when the pipeline breaks (a wrong calibration, a sign error, proposals
-//! off the objects, the sync pairing the wrong reads). The headline numbers come from the
-//! runner, not from here.
+//! against the simulator's `truth.json` by `tagsight eval`. The demo configuration uses the
+//! tool-made example calibration (`config/calibration/`, `make calibrate`: an installer's
+//! errors, issue 12), so the floors are set a margin under what that calibration measures here
+//! (far below what the simulator's exact calibration gives, docs/RESULTS.md), so that they hold
+//! for any honest change and fail when the pipeline breaks (a sign error, proposals off the
+//! objects, the sync pairing the wrong reads). The headline numbers come from the runner, not
+//! from here.
 
 mod common;
 
@@ -91,25 +93,24 @@ fn rf_focus_recognises_and_localises_the_boxes_on_a_simulated_conveyor() {
     }
     // Measured when written (2026-12-14): TPR 0.78, AUC 0.87, error 0.26 (ours); AUC 0.76,
     // error 0.43 (the thesis' score). With the majority ROI rule and chain_samples = 60
-    // (2026-12-15): ours TPR 0.889, AUC 0.959, error 0.115; the thesis' unchanged. Chance is
-    // AUC 0.5, TPR 0.1 at FPR 0.1.
-    assert!(number(&ours, "tpr_at_fpr_0_1") >= 0.7, "{}", summary(&ours));
-    assert!(number(&ours, "auc") >= 0.88, "{}", summary(&ours));
+    // (2026-12-15): ours TPR 0.889, AUC 0.959, error 0.115; the thesis' unchanged. Both with
+    // the simulator's exact calibration. With the tool-made calibration of issue 12 (`make
+    // calibrate`, seed 1: antennas 7.3 and 3.0 cm off, offsets 0.33 and 0.58 rad off;
+    // 2026-12-18): ours TPR 0.500, AUC 0.715, error 0.538; the thesis' TPR 0.389, AUC 0.696,
+    // error 0.853. The floors below are set from those, a margin under each; chance is AUC 0.5,
+    // TPR 0.1 at FPR 0.1. (The check that ours beats the thesis' AUC is gone: with the
+    // tool-made calibration the margin is 0.02, too small to be a floor.)
+    assert!(number(&ours, "tpr_at_fpr_0_1") >= 0.4, "{}", summary(&ours));
+    assert!(number(&ours, "auc") >= 0.65, "{}", summary(&ours));
     assert!(
-        number(&ours, "localization_error") <= 0.3,
+        number(&ours, "localization_error") <= 0.65,
         "{}",
         summary(&ours)
     );
-    assert!(number(&thesis, "auc") >= 0.65, "{}", summary(&thesis));
+    assert!(number(&thesis, "auc") >= 0.6, "{}", summary(&thesis));
     assert!(
-        number(&thesis, "localization_error") <= 0.6,
+        number(&thesis, "localization_error") <= 0.95,
         "{}",
-        summary(&thesis)
-    );
-    assert!(
-        number(&ours, "auc") > number(&thesis, "auc"),
-        "ours {} vs the thesis' {}",
-        summary(&ours),
         summary(&thesis)
     );
 }
