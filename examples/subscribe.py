@@ -227,7 +227,7 @@ def status_fields(p):
         raise DecodeError(f"antenna_count is {p.antenna_count}, at most {MAX_ANTENNAS}")
     if p.task_count > MAX_TASKS:
         raise DecodeError(f"task_count is {p.task_count}, at most {MAX_TASKS}")
-    if p.flags >> 5:
+    if p.flags >> 6:
         raise DecodeError(f"flags is {p.flags}, which this layout does not define")
     tasks = []
     for i, t in enumerate(p.tasks[: p.task_count]):
@@ -250,6 +250,7 @@ def status_fields(p):
         "frames_dropped": p.frames_dropped,
         "late_reads": p.late_reads,
         "source_restarts": p.source_restarts,
+        "example_calibration": flag(5),
         "antennas_truncated": flag(3),
         "tasks_truncated": flag(4),
         "tasks": tasks,

@@ -191,6 +191,9 @@ pub struct Status {
     pub late_reads: u64,
     /// Source restarts (reader reconnects, camera reopens).
     pub source_restarts: u64,
+    /// A task runs on example calibration (files marked `example = true`, made from a
+    /// simulated session): its positions are not this site's.
+    pub example_calibration: bool,
     /// Per task.
     pub tasks: Vec<TaskHealth>,
 }

@@ -42,6 +42,13 @@ fn the_shipped_files_pass_with_a_summary() {
             "{stdout}"
         );
         assert!(stdout.contains("mode autoset-dense (1000)"), "{stdout}");
+        // The shipped calibration is an example, made from simulated sessions: said once.
+        let stderr = text(&out.stderr);
+        assert!(
+            stderr.contains("warning: example calibration") && stderr.contains("antennas.toml"),
+            "{stderr}"
+        );
+        assert_eq!(stderr.matches("warning").count(), 1, "{stderr}");
     }
 }
 

@@ -168,6 +168,7 @@ fn status() -> Status {
         frames_dropped: 12,
         late_reads: 13,
         source_restarts: 14,
+        example_calibration: false,
         tasks: vec![
             TaskHealth {
                 task: 0,
@@ -263,6 +264,7 @@ fn expected_status(s: &Status, sequence: u64) -> Value {
         "reader_connected": s.reader_connected, "camera_up": s.camera_up,
         "reads_dropped": s.reads_dropped, "frames_dropped": s.frames_dropped,
         "late_reads": s.late_reads, "source_restarts": s.source_restarts,
+        "example_calibration": s.example_calibration,
         "antennas_truncated": false, "tasks_truncated": false, "tasks": tasks,
     })
 }

@@ -32,10 +32,19 @@ pub struct CheckConfigArgs {
 pub fn run(args: &CheckConfigArgs) -> Result<(), CliError> {
     let config = Config::load(&args.file)?;
     // What `run` would refuse, refused here too (task kinds, calibration files, parameters).
-    crate::daemon::app::check_tasks(&config).map_err(|source| CliError::Setup {
+    let examples = crate::daemon::app::check_tasks(&config).map_err(|source| CliError::Setup {
         file: args.file.clone(),
         source,
     })?;
+    if !examples.is_empty() {
+        let names: Vec<String> = examples.iter().map(|f| f.display().to_string()).collect();
+        eprintln!(
+            "tagsight: warning: example calibration (made from a simulated session, not of this \
+             site's hardware): {}; the daemon runs on it and says so on its status \
+             (example_calibration)",
+            names.join(", ")
+        );
+    }
     let text = if args.effective {
         config
             .to_toml()

@@ -109,7 +109,7 @@ pub async fn serve(cfg: Config, config_path: &Path, input: Input) -> Result<RunS
         file: config_path.to_owned(),
         source,
     };
-    app::check_tasks(&cfg).map_err(setup)?;
+    let example_files = app::check_tasks(&cfg).map_err(setup)?;
     let mut shutdown = Shutdown::new().map_err(CliError::Signal)?;
     let mut hangup = hangup().map_err(CliError::Signal)?;
     let clock: Arc<dyn llrp::clock::Clock> = Arc::new(llrp::clock::SystemClock);
@@ -135,6 +135,15 @@ pub async fn serve(cfg: Config, config_path: &Path, input: Input) -> Result<RunS
     })
     .map_err(|e| CliError::Daemon(format!("starting the graph: {e}")))?;
     let counters = graph.counters();
+    if !example_files.is_empty() {
+        tracing::warn!(
+            files = ?example_files,
+            "running on EXAMPLE calibration (made from a simulated session, not of this site's \
+             camera, belt and antennas): results are not calibrated here; calibrate with \
+             `tagsight calibrate` and replace these files (config/calibration/README.md)"
+        );
+        counters.example_calibration.store(true, Ordering::Relaxed);
+    }
 
     // Sources.
     let (stop_tx, stop_rx) = tokio::sync::watch::channel(false);
@@ -389,7 +398,7 @@ fn reload(path: &Path, running: &Config, graph: &Graph) {
         .map_err(|e| e.to_string())
         .and_then(|new| {
             app::check_tasks(&new)
-                .map(|()| new)
+                .map(|_examples| new)
                 .map_err(|e| format!("{}: {e}", path.display()))
         }) {
         Err(e) => {

@@ -101,6 +101,8 @@ pub struct Tasks {
     pub specs: Vec<TaskSpec>,
     /// Each focus task's id and counters (updated after every sample).
     pub focus: Vec<(TaskId, SharedFocusCounters)>,
+    /// Calibration files marked `example = true` that some task runs on.
+    pub example_files: Vec<std::path::PathBuf>,
 }
 
 /// The graph's tasks for `cfg`, each sending its results through `sink(id)`. A focus task's
@@ -117,6 +119,7 @@ pub fn build_tasks(
 ) -> Result<Tasks, AppError> {
     let mut specs = Vec::new();
     let mut focus = Vec::new();
+    let mut example_files = Vec::new();
     for (index, t) in cfg.tasks.iter().enumerate() {
         let id = t.id;
         let factory: super::task::TaskFactory = match &t.spec {
@@ -131,6 +134,7 @@ pub fn build_tasks(
                     source: Box::new(source),
                 };
                 let files = FocusSetupFiles::load(calibration, &t.antennas).map_err(err)?;
+                example_files.extend(files.example_files.iter().cloned());
                 let shared = SharedFocusCounters::default();
                 // Built once here so that bad parameters stop the start.
                 FocusTask::new(id, t.clone(), files.clone(), shared.clone()).map_err(err)?;
@@ -158,18 +162,25 @@ pub fn build_tasks(
             sink: sink(id),
         });
     }
-    Ok(Tasks { specs, focus })
+    example_files.sort();
+    example_files.dedup();
+    Ok(Tasks {
+        specs,
+        focus,
+        example_files,
+    })
 }
 
 /// Checks that every task of `cfg` can be built as `run` builds it (its kind exists in this
 /// build, its calibration files load and agree, its parameters are accepted), without
-/// starting anything. `check-config`, `run` (before any shared memory exists) and SIGHUP use
+/// starting anything; returns the calibration files marked as examples (`example = true`),
+/// which the daemon warns about. `check-config`, `run` (before any shared memory exists) and SIGHUP use
 /// it, so that whatever the daemon would refuse, `check-config` refuses too.
 ///
 /// # Errors
 /// As [`build_tasks`].
-pub fn check_tasks(cfg: &Config) -> Result<(), AppError> {
-    build_tasks(cfg, |_| Box::new(DiscardSink)).map(|_| ())
+pub fn check_tasks(cfg: &Config) -> Result<Vec<std::path::PathBuf>, AppError> {
+    build_tasks(cfg, |_| Box::new(DiscardSink)).map(|t| t.example_files)
 }
 
 /// A sink that keeps nothing: the tasks [`check_tasks`] builds never run.

@@ -92,6 +92,8 @@ pub struct Counters {
     pub reader_connected: AtomicBool,
     /// The camera delivers frames.
     pub camera_up: AtomicBool,
+    /// A task runs on example calibration (set once at start).
+    pub example_calibration: AtomicBool,
     /// The reader-minus-host clock offset estimate, ns ([`i64::MIN`] = none yet).
     pub clock_offset_ns: AtomicI64,
     /// Bumped by the sync actor on every turn of its loop (also when idle): the watchdog's

@@ -96,6 +96,9 @@ pub struct FocusSetupFiles {
     pub antennas: AntennaPair,
     /// φ_h*(A, f) (from the phase-offset file).
     pub offsets: PhaseOffsetTable,
+    /// The files marked `example = true` (made from a simulated session, not of this site's
+    /// hardware): the daemon warns, in the log and on the status service, while it runs on them.
+    pub example_files: Vec<PathBuf>,
 }
 
 impl FocusSetupFiles {
@@ -140,11 +143,22 @@ impl FocusSetupFiles {
         };
         let antennas = file.pair(first, second).map_err(pair_err)?;
         let offsets = PhaseOffsetTable::load(&cal.phase_offsets)?;
+        let example_files = [
+            (camera.example(), &cal.camera),
+            (belt.example(), &cal.belt_plane),
+            (file.example(), &cal.antennas),
+            (offsets.example(), &cal.phase_offsets),
+        ]
+        .into_iter()
+        .filter(|(example, _)| *example)
+        .map(|(_, p)| p.clone())
+        .collect();
         Ok(Self {
             intrinsics: ci,
             plane: belt.plane,
             antennas,
             offsets,
+            example_files,
         })
     }
 }

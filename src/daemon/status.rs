@@ -63,6 +63,7 @@ pub fn status(
         frames_dropped: counters.frames_dropped.load(Ordering::Relaxed),
         late_reads: counters.late_reads.load(Ordering::Relaxed),
         source_restarts: counters.source_restarts.load(Ordering::Relaxed),
+        example_calibration: counters.example_calibration.load(Ordering::Relaxed),
         tasks: tasks
             .iter()
             .map(|(id, kind, c)| c.health(*id, kind))

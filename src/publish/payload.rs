@@ -443,8 +443,10 @@ pub mod status_flags {
     pub const ANTENNAS_TRUNCATED: u8 = 1 << 3;
     /// The daemon had more than 16 tasks; only the first 16 are here.
     pub const TASKS_TRUNCATED: u8 = 1 << 4;
+    /// A task runs on example calibration (made from a simulated session).
+    pub const EXAMPLE_CALIBRATION: u8 = 1 << 5;
     /// Every defined bit.
-    pub const ALL: u8 = (1 << 5) - 1;
+    pub const ALL: u8 = (1 << 6) - 1;
 }
 
 /// Service `status`: the daemon's health, about once a second.
@@ -844,6 +846,7 @@ pub fn from_status(s: &Status, sequence: u64) -> Result<StatusPayload, EncodeErr
         (f::CLOCK_OFFSET_VALID, s.clock_offset_ns.is_some()),
         (f::ANTENNAS_TRUNCATED, s.reads_per_s.len() > MAX_ANTENNAS),
         (f::TASKS_TRUNCATED, s.tasks.len() > MAX_TASKS),
+        (f::EXAMPLE_CALIBRATION, s.example_calibration),
     ] {
         if on {
             out.flags |= flag;
@@ -1173,6 +1176,7 @@ pub fn decode_status(
             frames_dropped: p.frames_dropped,
             late_reads: p.late_reads,
             source_restarts: p.source_restarts,
+            example_calibration: flag(f::EXAMPLE_CALIBRATION),
             tasks: health,
         },
         StatusTruncation {
@@ -1325,6 +1329,7 @@ pub fn status_json(p: &StatusPayload) -> Result<Value, DecodeError> {
             "frames_dropped": s.frames_dropped,
             "late_reads": s.late_reads,
             "source_restarts": s.source_restarts,
+            "example_calibration": s.example_calibration,
             "antennas_truncated": cut.antennas,
             "tasks_truncated": cut.tasks,
             "tasks": tasks,
@@ -1372,6 +1377,7 @@ mod tests {
             frames_dropped: 2,
             late_reads: 3,
             source_restarts: 4,
+            example_calibration: true,
             tasks: (0..tasks)
                 .map(|i| TaskHealth {
                     task: i as u16,
@@ -1585,7 +1591,9 @@ mod tests {
         assert_eq!((p.antenna_count, p.task_count), (4, 4));
         assert_eq!(
             p.flags,
-            status_flags::READER_CONNECTED | status_flags::CLOCK_OFFSET_VALID
+            status_flags::READER_CONNECTED
+                | status_flags::CLOCK_OFFSET_VALID
+                | status_flags::EXAMPLE_CALIBRATION
         );
         assert_eq!(
             [
@@ -2047,6 +2055,7 @@ mod doc_tests {
             (f::CLOCK_OFFSET_VALID, "CLOCK_OFFSET_VALID"),
             (f::ANTENNAS_TRUNCATED, "ANTENNAS_TRUNCATED"),
             (f::TASKS_TRUNCATED, "TASKS_TRUNCATED"),
+            (f::EXAMPLE_CALIBRATION, "EXAMPLE_CALIBRATION"),
         ] {
             let row = format!("| {} | 0x{bit:02x} | {name} |", bit.trailing_zeros());
             assert!(
