@@ -266,7 +266,12 @@ pub fn camera_views(camera: &Camera, noise_dn: f64, seed: u64) -> Result<Vec<Mat
                 noise_seed: 0,
             };
             let clean = renderer.render(&snap)?;
-            degrade(&clean, BLUR_SIGMA_PX, noise_dn, seed ^ ((i as u64 + 1) << 8))
+            degrade(
+                &clean,
+                BLUR_SIGMA_PX,
+                noise_dn,
+                seed ^ ((i as u64 + 1) << 8),
+            )
         })
         .collect()
 }
