@@ -20,9 +20,6 @@
 #             from simulated calibration sessions with an installer's errors
 #             (`tagsight calibrate all --out config/calibration --seed $(CALIBRATE_SEED)`);
 #             prints each calibration's error against the simulator's truth
-# make phase-offsets  regenerate config/calibration/phase_offsets.toml with the tool itself:
-#             simulate the phase-calibration scene (the conveyor's reader), then
-#             `tagsight calibrate phase-offsets --known-distances` on that session
 
 SHELL := /bin/bash
 # linux-libc-dev: <linux/videodev2.h>, which the v4l crate binds at build time (bindgen).
@@ -51,7 +48,7 @@ TARGET_DIR ?= $(or $(CARGO_TARGET_DIR),target)
 # The binary install-files copies (install builds it first).
 INSTALL_BIN ?= $(TARGET_DIR)/release/tagsight
 
-.PHONY: deps demo test bench fuzz clean release install install-files uninstall phase-offsets calibrate experiments
+.PHONY: deps demo test bench fuzz clean release install install-files uninstall calibrate experiments
 
 deps:
 	@missing=""; \
@@ -96,22 +93,6 @@ demo: deps
 	grep '"in_roi":true' $$out/identities.jsonl | head -n 5 || true; \
 	echo "== the focus task judged against the simulator's truth.json (tagsight eval; plots in $$out/eval):"; \
 	$$bin eval $$out/conveyor --config config/demo.toml --out $$out/eval
-
-# The calibration session is written here (a fixed path, so the table's header is reproducible).
-PHASE_CAL_DIR ?= /tmp/tagsight-phase-calibration
-PHASE_CAL_BIN := $(TARGET_DIR)/debug/tagsight
-phase-offsets:
-	$(CARGO) build --locked
-	rm -rf $(PHASE_CAL_DIR) && mkdir -p $(PHASE_CAL_DIR)
-	$(PHASE_CAL_BIN) simulate config/scenes/phase-calibration.toml --out $(PHASE_CAL_DIR)/known-distances
-	$(PHASE_CAL_BIN) calibrate phase-offsets $(PHASE_CAL_DIR)/known-distances \
-	  --known-distances config/calibration/phase_calibration_placements.toml \
-	  --antennas config/calibration/antennas.toml \
-	  --note "Made by \`make phase-offsets\`: a simulated calibration session of the conveyor scene's reader" \
-	  --note "(config/scenes/phase-calibration.toml: three H47 tags 43 cm below the antennas, reflector" \
-	  --note "absent), made with: tagsight simulate config/scenes/phase-calibration.toml --out $(PHASE_CAL_DIR)/known-distances" \
-	  --note "Replace it with a calibration of your own reader (config/calibration/README.md)." \
-	  --out config/calibration/phase_offsets.toml
 
 # The simulated calibration sessions are written here (a fixed path, so that the files' headers
 # are reproducible); the seed of the installer's errors.
