@@ -24,7 +24,8 @@ SHELL := /bin/bash
 # linux-libc-dev: <linux/videodev2.h>, which the v4l crate binds at build time (bindgen).
 # libturbojpeg0-dev: the simulator's MJPG encoder (src/sim/jpeg.rs).
 # fonts-dejavu-core: the TrueType font the evaluation's plots are labelled with (src/eval/plot.rs).
-DEBIAN_PACKAGES := pkg-config clang libclang-dev libopencv-dev libturbojpeg0-dev tshark linux-libc-dev fonts-dejavu-core
+# nec2c: the NEC2 method-of-moments solver the tag radiation patterns come from (src/antenna/run.rs).
+DEBIAN_PACKAGES := pkg-config clang libclang-dev libopencv-dev libturbojpeg0-dev tshark linux-libc-dev fonts-dejavu-core nec2c
 SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 CARGO ?= cargo
 FUZZ_SECONDS ?= 60

@@ -3,6 +3,8 @@
 //! in the [`llrp`] crate; this crate holds everything above it.
 //!
 //! Modules:
+//! - [`antenna`]: radiation patterns and mutual terms of RFID tags and tag pairs from the NEC2
+//!   method-of-moments solver (`nec2c`): deck writer, runner, output parser, pattern files.
 //! - [`config`]: the daemon's TOML configuration, validated into typed settings with errors
 //!   that name the key, file, line and column.
 //! - [`daemon`]: the actor graph: sources, sync, tasks, publisher, counters.
@@ -27,6 +29,7 @@
 //!   `replay`, `simulate`, `record`, `subscribe`, `run`, `check-config`, `calibrate`, `eval`): their arguments and
 //!   implementations. `src/main.rs` only parses and dispatches.
 
+pub mod antenna;
 pub mod cli;
 pub mod config;
 pub mod daemon;

@@ -7,7 +7,7 @@ use std::process::ExitCode;
 use anyhow::Context;
 use clap::{Parser, Subcommand};
 use tagsight::cli::{
-    calibrate, check_config, decode, emulate, eval, experiment, inventory, record, replay,
+    calibrate, check_config, decode, emulate, eval, experiment, inventory, pattern, record, replay,
     run as daemon, simulate, subscribe,
 };
 use tracing_subscriber::EnvFilter;
@@ -54,6 +54,9 @@ enum Command {
     /// Run the thesis' experiments on simulated sessions: `experiment focus` reproduces
     /// Fig. 3.18-3.22 (DIR/results.json, the figures, DIR/RESULTS.md).
     Experiment(experiment::ExperimentArgs),
+    /// Compute a dipole's or a tag pair's radiation patterns and mutual terms with NEC2
+    /// (nec2c) and write them as a pattern file (JSON); print a summary as JSON.
+    Pattern(pattern::PatternArgs),
 }
 
 impl Command {
@@ -102,6 +105,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Calibrate(args) => calibrate::run(&args)?,
         Command::Eval(args) => eval::run(&args)?,
         Command::Experiment(args) => experiment::run(&args)?,
+        Command::Pattern(args) => pattern::run(&args)?,
     }
     Ok(())
 }

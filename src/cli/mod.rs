@@ -13,6 +13,8 @@
 //!   [`calibrate_rf`]: antenna positions and hardware phase offsets.
 //! - [`eval`]: a focus task run over a simulated session, scored against its truth.
 //! - [`experiment`]: the thesis' RF-Focus experiments (Fig. 3.18-3.22) on simulated sessions.
+//! - [`pattern`]: a dipole's or a tag pair's radiation patterns and mutual terms from NEC2,
+//!   written as a pattern file.
 //!
 //! Data goes to stdout, one record a line; logs and diagnostics go to stderr.
 
@@ -25,6 +27,7 @@ pub mod eval;
 pub mod experiment;
 pub mod inventory;
 pub mod output;
+pub mod pattern;
 pub mod record;
 pub mod replay;
 pub mod run;
