@@ -918,11 +918,30 @@ fn subscribe_survives_sigcont_and_a_short_count_stopped_by_a_signal_is_an_error(
     let prefix = format!("tagsight-test-sigcont-{}/", std::process::id());
     let mut child = Command::new(common::BIN)
         .args(["subscribe", "status", "--prefix", &prefix, "--count", "3"])
-        .stdout(Stdio::piped())
+        .stdout(Stdio::null())
         .stderr(Stdio::piped())
         .spawn()
         .expect("subscribe");
-    std::thread::sleep(Duration::from_millis(400));
+    // Its signal handling is in place once it says it waits (its node exists): only then
+    // are the signals sent, however slow the start on a loaded machine.
+    let (tx, rx) = std::sync::mpsc::channel::<String>();
+    let stderr = child.stderr.take().unwrap();
+    let reader = std::thread::spawn(move || {
+        for line in BufReader::new(stderr).lines().map_while(Result::ok) {
+            let _ = tx.send(line);
+        }
+    });
+    let mut err = String::new();
+    loop {
+        let line = rx
+            .recv_timeout(Duration::from_secs(60))
+            .expect("subscribe says it waits");
+        err.push_str(&line);
+        err.push('\n');
+        if line.contains("waiting for the daemon") {
+            break;
+        }
+    }
     common::send_signal(child.id(), "CONT");
     std::thread::sleep(Duration::from_millis(600));
     assert!(
@@ -930,9 +949,10 @@ fn subscribe_survives_sigcont_and_a_short_count_stopped_by_a_signal_is_an_error(
         "subscribe ended on SIGCONT"
     );
     common::send_signal(child.id(), "TERM");
-    let out = child.wait_with_output().unwrap();
-    let err = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(out.status.code(), Some(1), "{err}");
+    let status = child.wait().unwrap();
+    reader.join().unwrap();
+    err.extend(rx.try_iter().map(|l| l + "\n"));
+    assert_eq!(status.code(), Some(1), "{err}");
     assert!(err.contains("0 of 3 samples"), "{err}");
     assert!(services_named(&prefix).is_empty());
 }
