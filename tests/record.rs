@@ -31,20 +31,30 @@ use tokio::sync::Notify;
 
 const W: u32 = 64;
 const H: u32 = 48;
-/// realtime - monotonic of the test clocks.
-const OFFSET: i64 = 1_700_000_000_000_000_000;
+/// realtime - monotonic of the test clocks: now, to the second, so that frame times lie by the
+/// capture's (the pcap tap stamps packets with the real clock), as on a real host.
+fn offset() -> i64 {
+    static NOW: std::sync::OnceLock<i64> = std::sync::OnceLock::new();
+    *NOW.get_or_init(|| {
+        let s = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .unwrap()
+            .as_secs();
+        i64::try_from(s).unwrap() * 1_000_000_000
+    })
+}
 /// The test cameras' first buffer time, monotonic ns, and their frame period (30 fps).
 const T0: i64 = 5_000_000_000;
 const PERIOD: i64 = 33_333_333;
 
-/// Clocks with realtime = monotonic + OFFSET exactly, so frame times are known in advance.
+/// Clocks with realtime = monotonic + offset() exactly, so frame times are known in advance.
 struct Fixed;
 impl Clocks for Fixed {
     fn monotonic_ns(&self) -> i64 {
         1_000_000_000
     }
     fn realtime_ns(&self) -> i64 {
-        OFFSET + 1_000_000_000
+        offset() + 1_000_000_000
     }
 }
 
@@ -262,9 +272,9 @@ fn check_session(out: &Path, summary: &RecordSummary, addr: &str, produced: &Pro
     assert_eq!(&replayed[..client.len()], &client[..]);
     assert_eq!(session.rfid_stats().tcp_connections, 1);
 
-    // Frames: as many as the cameras produced, timed exactly at their buffer times + OFFSET.
+    // Frames: as many as the cameras produced, timed exactly at their buffer times + offset().
     let produced = produced.lock().unwrap().clone();
-    let want: Vec<i64> = produced.iter().map(|&(_, _, t)| t + OFFSET).collect();
+    let want: Vec<i64> = produced.iter().map(|&(_, _, t)| t + offset()).collect();
     assert_eq!(session.frame_times(), Some(&want[..]));
     assert_eq!(summary.frames, produced.len() as u64);
 

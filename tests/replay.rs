@@ -730,7 +730,7 @@ fn a_frames_csv_that_is_no_file_or_far_from_the_reads_is_refused_naming_it() {
     let ms: Vec<u64> = (0..10).map(|i| century_ms + 10 * i).collect();
     std::fs::write(&csv, frames_csv(&ms)).unwrap();
     let e = open_err(dir.path()).to_string();
-    assert!(e.contains("away from the reader's reads"), "{e}");
+    assert!(e.contains("away from the reads' arrival"), "{e}");
 }
 
 // ---------------------------------------------------------------------------------------------

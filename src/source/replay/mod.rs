@@ -300,14 +300,15 @@ fn file_names(dir: &Path) -> Result<Vec<String>, ReplayError> {
     Ok(names)
 }
 
-/// How far apart the frames' and the reads' time spans may be: a day. Reader and host clocks
-/// differ by the NTP offset the sync estimates (seconds at worst on a site whose reader lost
-/// NTP), not by days; frames centuries away belong to another clock or another session, and
-/// a paced replay would sleep forever between them.
+/// How far apart the frames' times and the reads' arrival times (both the recording host's
+/// clock: `frames.csv` and the capture's packet times) may be: a day. Frames centuries away
+/// belong to another clock or another session, and a paced replay would sleep forever between
+/// them. (The reader's own clock is not compared: a reader without NTP may be off by years,
+/// which the sync's offset estimate takes out.)
 pub const MAX_FRAMES_TO_READS_NS: i64 = 86_400 * 1_000_000_000;
 
 /// Refuses `frames.csv` times whose span lies more than [`MAX_FRAMES_TO_READS_NS`] from the
-/// span of the capture's reads.
+/// span of the reads' arrival times.
 fn check_frames_meet_reads(
     path: &Path,
     times: &[Timestamp],
@@ -317,8 +318,8 @@ fn check_frames_meet_reads(
         return Ok(());
     };
     let (Some(r0), Some(r1)) = (
-        reads.iter().map(ReplayRead::utc_ns).min(),
-        reads.iter().map(ReplayRead::utc_ns).max(),
+        reads.iter().map(|r| r.arrival_ns).min(),
+        reads.iter().map(|r| r.arrival_ns).max(),
     ) else {
         return Ok(());
     };
@@ -331,8 +332,9 @@ fn check_frames_meet_reads(
         return Err(ReplayError::Layout {
             dir: path.parent().unwrap_or(path).to_path_buf(),
             why: format!(
-                "{}: the frames are {:.0} s away from the reader's reads (frames {f0}..{f1} ns, \
-                 reads {r0}..{r1} ns UTC); more than a day apart, they are not one session's",
+                "{}: the frames are {:.0} s away from the reads' arrival (frames {f0}..{f1} ns, \
+                 reads arrived {r0}..{r1} ns UTC); more than a day apart, they are not one \
+                 session's",
                 path.display(),
                 apart as f64 / 1e9
             ),
