@@ -36,10 +36,8 @@ const H: u32 = 48;
 fn offset() -> i64 {
     static NOW: std::sync::OnceLock<i64> = std::sync::OnceLock::new();
     *NOW.get_or_init(|| {
-        let s = std::time::SystemTime::now()
-            .duration_since(std::time::UNIX_EPOCH)
-            .unwrap()
-            .as_secs();
+        use llrp::clock::Clock;
+        let s = llrp::clock::SystemClock.now_utc_us() / 1_000_000;
         i64::try_from(s).unwrap() * 1_000_000_000
     })
 }
