@@ -64,6 +64,11 @@ deps:
 	@python3 -c 'import importlib.metadata as m, sys; sys.exit(m.version("iceoryx2") != "$(ICEORYX2_VERSION)")' 2>/dev/null || \
 	  python3 -m pip install -q $(PIP_FLAGS) iceoryx2==$(ICEORYX2_VERSION) 2>/dev/null || \
 	  echo "note: pip install iceoryx2==$(ICEORYX2_VERSION) failed; the Python interop test will be skipped"
+	@# sllurp 3.0.5, a third-party LLRP client: tests/emulator.rs runs tests/sllurp_client.py
+	@# (sllurp's own LLRPReaderClient) against the emulator, and skips, saying why, without it.
+	@python3 -c 'import importlib.metadata as m, sys; sys.exit(m.version("sllurp") != "3.0.5")' 2>/dev/null || \
+	  python3 -m pip install -q $(PIP_FLAGS) sllurp==3.0.5 2>/dev/null || \
+	  echo "note: pip install sllurp==3.0.5 failed; the sllurp interop test will be skipped"
 
 test: deps
 	$(CARGO) fmt --all -- --check

@@ -161,6 +161,7 @@ fn start_emulator(rate: f64) -> EmulatorThread {
                         done: Arc::new(done),
                     },
                     clock: Arc::new(SystemClock),
+                    ..EmulatorConfig::default()
                 };
                 let h = emulator::spawn("127.0.0.1:0", cfg, Box::new(PacedField::new(rate)))
                     .await

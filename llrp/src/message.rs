@@ -5,6 +5,7 @@
 //! bytes whenever the sender followed the standard's parameter order.
 
 use crate::error::{DecodeError, DecodeErrorKind, DecodeResult};
+use crate::params::access::AccessSpec;
 use crate::params::capabilities::ReaderCapabilities;
 use crate::params::config::ReaderConfig;
 use crate::params::custom::{put_customs, CustomParam, CUSTOM_TYPE, IMPINJ_VENDOR_ID};
@@ -43,7 +44,15 @@ pub mod msg_type {
     pub const ENABLE_ROSPEC_RESPONSE: u16 = 34;
     pub const DISABLE_ROSPEC_RESPONSE: u16 = 35;
     pub const GET_ROSPECS_RESPONSE: u16 = 36;
+    pub const ADD_ACCESSSPEC: u16 = 40;
+    pub const DELETE_ACCESSSPEC: u16 = 41;
+    pub const ENABLE_ACCESSSPEC: u16 = 42;
+    pub const DISABLE_ACCESSSPEC: u16 = 43;
     pub const GET_ACCESSSPECS: u16 = 44;
+    pub const ADD_ACCESSSPEC_RESPONSE: u16 = 50;
+    pub const DELETE_ACCESSSPEC_RESPONSE: u16 = 51;
+    pub const ENABLE_ACCESSSPEC_RESPONSE: u16 = 52;
+    pub const DISABLE_ACCESSSPEC_RESPONSE: u16 = 53;
     pub const GET_ACCESSSPECS_RESPONSE: u16 = 54;
     pub const GET_REPORT: u16 = 60;
     pub const RO_ACCESS_REPORT: u16 = 61;
@@ -133,12 +142,28 @@ pub enum MessageBody {
         status: LlrpStatus,
         rospecs: Vec<RoSpec>,
     },
+    /// ADD_ACCESSSPEC (40).
+    AddAccessSpec(AccessSpec),
+    /// ADD_ACCESSSPEC_RESPONSE (50).
+    AddAccessSpecResponse(LlrpStatus),
+    /// DELETE_ACCESSSPEC (41); AccessSpecID 0 means all.
+    DeleteAccessSpec { access_spec_id: u32 },
+    /// DELETE_ACCESSSPEC_RESPONSE (51).
+    DeleteAccessSpecResponse(LlrpStatus),
+    /// ENABLE_ACCESSSPEC (42); AccessSpecID 0 means all.
+    EnableAccessSpec { access_spec_id: u32 },
+    /// ENABLE_ACCESSSPEC_RESPONSE (52).
+    EnableAccessSpecResponse(LlrpStatus),
+    /// DISABLE_ACCESSSPEC (43); AccessSpecID 0 means all.
+    DisableAccessSpec { access_spec_id: u32 },
+    /// DISABLE_ACCESSSPEC_RESPONSE (53).
+    DisableAccessSpecResponse(LlrpStatus),
     /// GET_ACCESSSPECS (44).
     GetAccessSpecs,
-    /// GET_ACCESSSPECS_RESPONSE (54); AccessSpecs are kept verbatim (this project runs none).
+    /// GET_ACCESSSPECS_RESPONSE (54): the AccessSpecs in the order they were added.
     GetAccessSpecsResponse {
         status: LlrpStatus,
-        access_specs: Vec<RawParam>,
+        access_specs: Vec<AccessSpec>,
     },
     /// GET_REPORT (60).
     GetReport,
@@ -283,7 +308,15 @@ pub fn type_name(ty: u16) -> &'static str {
         t::ENABLE_ROSPEC_RESPONSE => "ENABLE_ROSPEC_RESPONSE",
         t::DISABLE_ROSPEC_RESPONSE => "DISABLE_ROSPEC_RESPONSE",
         t::GET_ROSPECS_RESPONSE => "GET_ROSPECS_RESPONSE",
+        t::ADD_ACCESSSPEC => "ADD_ACCESSSPEC",
+        t::DELETE_ACCESSSPEC => "DELETE_ACCESSSPEC",
+        t::ENABLE_ACCESSSPEC => "ENABLE_ACCESSSPEC",
+        t::DISABLE_ACCESSSPEC => "DISABLE_ACCESSSPEC",
         t::GET_ACCESSSPECS => "GET_ACCESSSPECS",
+        t::ADD_ACCESSSPEC_RESPONSE => "ADD_ACCESSSPEC_RESPONSE",
+        t::DELETE_ACCESSSPEC_RESPONSE => "DELETE_ACCESSSPEC_RESPONSE",
+        t::ENABLE_ACCESSSPEC_RESPONSE => "ENABLE_ACCESSSPEC_RESPONSE",
+        t::DISABLE_ACCESSSPEC_RESPONSE => "DISABLE_ACCESSSPEC_RESPONSE",
         t::GET_ACCESSSPECS_RESPONSE => "GET_ACCESSSPECS_RESPONSE",
         t::GET_REPORT => "GET_REPORT",
         t::RO_ACCESS_REPORT => "RO_ACCESS_REPORT",
@@ -347,6 +380,14 @@ impl MessageBody {
             B::DisableRoSpecResponse(_) => t::DISABLE_ROSPEC_RESPONSE,
             B::GetRoSpecs => t::GET_ROSPECS,
             B::GetRoSpecsResponse { .. } => t::GET_ROSPECS_RESPONSE,
+            B::AddAccessSpec(_) => t::ADD_ACCESSSPEC,
+            B::AddAccessSpecResponse(_) => t::ADD_ACCESSSPEC_RESPONSE,
+            B::DeleteAccessSpec { .. } => t::DELETE_ACCESSSPEC,
+            B::DeleteAccessSpecResponse(_) => t::DELETE_ACCESSSPEC_RESPONSE,
+            B::EnableAccessSpec { .. } => t::ENABLE_ACCESSSPEC,
+            B::EnableAccessSpecResponse(_) => t::ENABLE_ACCESSSPEC_RESPONSE,
+            B::DisableAccessSpec { .. } => t::DISABLE_ACCESSSPEC,
+            B::DisableAccessSpecResponse(_) => t::DISABLE_ACCESSSPEC_RESPONSE,
             B::GetAccessSpecs => t::GET_ACCESSSPECS,
             B::GetAccessSpecsResponse { .. } => t::GET_ACCESSSPECS_RESPONSE,
             B::GetReport => t::GET_REPORT,
@@ -379,6 +420,10 @@ impl MessageBody {
             | B::StopRoSpecResponse(status)
             | B::EnableRoSpecResponse(status)
             | B::DisableRoSpecResponse(status)
+            | B::AddAccessSpecResponse(status)
+            | B::DeleteAccessSpecResponse(status)
+            | B::EnableAccessSpecResponse(status)
+            | B::DisableAccessSpecResponse(status)
             | B::ErrorMessage(status)
             | B::ImpinjEnableExtensionsResponse(status) => Some(status),
             _ => None,
@@ -462,15 +507,35 @@ impl MessageBody {
                 }
                 B::GetRoSpecsResponse { status, rospecs }
             }
+            t::ADD_ACCESSSPEC => {
+                let spec = match r.peek_param()? {
+                    Some(h) if h.ty() == AccessSpec::TYPE => Some(r.param()?),
+                    _ => None,
+                };
+                B::AddAccessSpec(required(spec, "AccessSpec", at)?)
+            }
+            t::ADD_ACCESSSPEC_RESPONSE => B::AddAccessSpecResponse(status(r)?),
+            t::DELETE_ACCESSSPEC => B::DeleteAccessSpec {
+                access_spec_id: r.u32()?,
+            },
+            t::DELETE_ACCESSSPEC_RESPONSE => B::DeleteAccessSpecResponse(status(r)?),
+            t::ENABLE_ACCESSSPEC => B::EnableAccessSpec {
+                access_spec_id: r.u32()?,
+            },
+            t::ENABLE_ACCESSSPEC_RESPONSE => B::EnableAccessSpecResponse(status(r)?),
+            t::DISABLE_ACCESSSPEC => B::DisableAccessSpec {
+                access_spec_id: r.u32()?,
+            },
+            t::DISABLE_ACCESSSPEC_RESPONSE => B::DisableAccessSpecResponse(status(r)?),
             t::GET_ACCESSSPECS => B::GetAccessSpecs,
             t::GET_ACCESSSPECS_RESPONSE => {
                 let status = status(r)?;
                 let mut access_specs = Vec::new();
                 while let Some(h) = r.peek_param()? {
-                    if h.ty() != 207 {
+                    if h.ty() != AccessSpec::TYPE {
                         break;
                     }
-                    access_specs.push(r.raw_param()?);
+                    access_specs.push(r.param()?);
                 }
                 B::GetAccessSpecsResponse {
                     status,
@@ -584,6 +649,10 @@ impl MessageBody {
             | B::StopRoSpecResponse(s)
             | B::EnableRoSpecResponse(s)
             | B::DisableRoSpecResponse(s)
+            | B::AddAccessSpecResponse(s)
+            | B::DeleteAccessSpecResponse(s)
+            | B::EnableAccessSpecResponse(s)
+            | B::DisableAccessSpecResponse(s)
             | B::ErrorMessage(s) => s.encode(w),
             B::CloseConnection
             | B::GetRoSpecs
@@ -598,6 +667,10 @@ impl MessageBody {
             | B::StopRoSpec { rospec_id }
             | B::EnableRoSpec { rospec_id }
             | B::DisableRoSpec { rospec_id } => w.put_u32(*rospec_id),
+            B::AddAccessSpec(spec) => spec.encode(w),
+            B::DeleteAccessSpec { access_spec_id }
+            | B::EnableAccessSpec { access_spec_id }
+            | B::DisableAccessSpec { access_spec_id } => w.put_u32(*access_spec_id),
             B::GetRoSpecsResponse { status, rospecs } => {
                 status.encode(w);
                 for s in rospecs {
@@ -609,7 +682,9 @@ impl MessageBody {
                 access_specs,
             } => {
                 status.encode(w);
-                put_raw(w, access_specs);
+                for s in access_specs {
+                    s.encode(w);
+                }
             }
             B::RoAccessReport {
                 tag_reports,
@@ -717,6 +792,7 @@ pub fn with_header(ty: u16, id: u32, body: &[u8]) -> Vec<u8> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::params::access::strategies as access;
     use crate::params::capabilities::strategies as caps;
     use crate::params::config::strategies as config;
     use crate::params::report::strategies as report;
@@ -809,11 +885,23 @@ mod tests {
             Just(B::GetRoSpecs),
             (status(), proptest::collection::vec(rospec::ro_spec(), 0..2))
                 .prop_map(|(status, rospecs)| B::GetRoSpecsResponse { status, rospecs }),
+            access::access_spec().prop_map(B::AddAccessSpec),
+            status().prop_map(B::AddAccessSpecResponse),
+            id.prop_map(|access_spec_id| B::DeleteAccessSpec { access_spec_id }),
+            status().prop_map(B::DeleteAccessSpecResponse),
+            id.prop_map(|access_spec_id| B::EnableAccessSpec { access_spec_id }),
+            status().prop_map(B::EnableAccessSpecResponse),
+            id.prop_map(|access_spec_id| B::DisableAccessSpec { access_spec_id }),
+            status().prop_map(B::DisableAccessSpecResponse),
             Just(B::GetAccessSpecs),
-            (status(), raws(207)).prop_map(|(status, access_specs)| B::GetAccessSpecsResponse {
-                status,
-                access_specs
-            }),
+            (
+                status(),
+                proptest::collection::vec(access::access_spec(), 0..3)
+            )
+                .prop_map(|(status, access_specs)| B::GetAccessSpecsResponse {
+                    status,
+                    access_specs
+                }),
             Just(B::GetReport),
             (
                 proptest::collection::vec(report::tag_report_data(), 0..4),
@@ -845,7 +933,7 @@ mod tests {
                     data
                 }),
             (
-                prop_oneof![5u16..=10, 65u16..=71, 101u16..=1022],
+                prop_oneof![5u16..=10, 45u16..=49, 55u16..=59, 65u16..=71, 101u16..=1022],
                 proptest::collection::vec(any::<u8>(), 0..16)
             )
                 .prop_map(|(msg_type, data)| B::Unknown { msg_type, data }),
@@ -877,6 +965,93 @@ mod tests {
                 let _ = Message::decode(&cut_bytes);
             }
         }
+    }
+
+    fn hex(s: &str) -> Vec<u8> {
+        (0..s.len())
+            .step_by(2)
+            .map(|i| u8::from_str_radix(&s[i..i + 2], 16).unwrap())
+            .collect()
+    }
+
+    /// The AccessSpec messages as sllurp 3.0.5 serializes them (`LLRPMessage(msgdict=...)
+    /// .msgbytes`; the ADD_ACCESSSPEC is what its `startAccess` builds for a C1G2Read, the
+    /// DELETE_ACCESSSPEC of ID 0 is what it sends on connecting and disconnecting) decode to
+    /// the bodies they mean and re-encode to the same bytes.
+    #[test]
+    fn sllurps_access_spec_messages_round_trip() {
+        use MessageBody as B;
+        let add = hex(
+            "0428000000480000000700cf003e00000001000001000000000000d0000701000100d100220152000f\
+             0153000b200000000000000155000f000100000000800000000200ef000501",
+        );
+        let cases = [
+            (add, msg_type::ADD_ACCESSSPEC, 7),
+            (
+                hex("04290000000e0000000800000000"),
+                msg_type::DELETE_ACCESSSPEC,
+                8,
+            ),
+            (
+                hex("042a0000000e0000000800000001"),
+                msg_type::ENABLE_ACCESSSPEC,
+                8,
+            ),
+            (
+                hex("042b0000000e0000000800000001"),
+                msg_type::DISABLE_ACCESSSPEC,
+                8,
+            ),
+        ];
+        for (bytes, ty, id) in cases {
+            let m = Message::decode(&bytes).unwrap();
+            assert_eq!((m.body.msg_type(), m.id), (ty, id), "{}", type_name(ty));
+            assert!(m.extra.is_empty());
+            assert_eq!(m.encode(), bytes, "{}", type_name(ty));
+            match m.body {
+                B::AddAccessSpec(s) => {
+                    assert_eq!((s.access_spec_id, s.current_state), (1, false));
+                    assert_eq!(s.params.len(), 3);
+                }
+                B::DeleteAccessSpec { access_spec_id } => assert_eq!(access_spec_id, 0),
+                B::EnableAccessSpec { access_spec_id }
+                | B::DisableAccessSpec { access_spec_id } => {
+                    assert_eq!(access_spec_id, 1)
+                }
+                other => panic!("decoded as {other:?}"),
+            }
+        }
+        // GET_ACCESSSPECS (which sllurp cannot encode) and the responses, built here.
+        let status_only = |ty: u16| {
+            let mut body = Vec::new();
+            LlrpStatus::success().encode(&mut body);
+            with_header(ty, 9, &body)
+        };
+        for ty in [
+            msg_type::ADD_ACCESSSPEC_RESPONSE,
+            msg_type::DELETE_ACCESSSPEC_RESPONSE,
+            msg_type::ENABLE_ACCESSSPEC_RESPONSE,
+            msg_type::DISABLE_ACCESSSPEC_RESPONSE,
+            msg_type::GET_ACCESSSPECS_RESPONSE,
+        ] {
+            let bytes = status_only(ty);
+            let m = Message::decode(&bytes).unwrap();
+            assert_eq!(m.body.msg_type(), ty);
+            assert_eq!(m.body.status(), Some(&LlrpStatus::success()));
+            assert_eq!(m.encode(), bytes);
+        }
+        let get = with_header(msg_type::GET_ACCESSSPECS, 3, &[]);
+        assert_eq!(Message::decode(&get).unwrap().body, B::GetAccessSpecs);
+    }
+
+    #[test]
+    fn an_add_accessspec_without_its_accessspec_is_an_error() {
+        let bytes = with_header(msg_type::ADD_ACCESSSPEC, 1, &[]);
+        let e = Message::decode(&bytes).unwrap_err();
+        assert!(
+            matches!(e.kind, DecodeErrorKind::MissingParameter("AccessSpec")),
+            "{e}"
+        );
     }
 
     #[test]

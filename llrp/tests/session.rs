@@ -279,3 +279,33 @@ async fn slow_responses_time_out_with_the_request_named() {
     );
     emu.shutdown().await;
 }
+
+#[tokio::test]
+async fn a_client_that_stops_reading_is_given_up_after_the_write_timeout() {
+    let cfg = EmulatorConfig {
+        write_timeout: Duration::from_millis(300),
+        ..EmulatorConfig::default()
+    };
+    // One read per µs: the socket buffers fill within a second once the client stops reading.
+    let field = SimpleField::new(10_000, SEED, 1);
+    let emu = emulator::spawn("127.0.0.1:0", cfg, Box::new(field))
+        .await
+        .expect("bind loopback");
+    let stuck = Session::start(&client(&emu), None).await.unwrap();
+    // `stuck` is never read again.
+    let deadline = tokio::time::Instant::now() + Duration::from_secs(20);
+    while emu.stats.stalled_clients.load(Ordering::SeqCst) == 0 {
+        assert!(
+            tokio::time::Instant::now() < deadline,
+            "the emulator never gave up the client that stopped reading"
+        );
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    assert!(emu.stats.reads_dropped.load(Ordering::SeqCst) > 0);
+    // The reader is free for the next client.
+    let next = Session::start(&client(&emu), None).await.unwrap();
+    next.stop().await.unwrap();
+    assert_eq!(emu.stats.sessions.load(Ordering::SeqCst), 2);
+    drop(stuck);
+    emu.shutdown().await;
+}

@@ -1,12 +1,16 @@
 //! `tagsight emulate`: an emulated Impinj R420 ([`llrp::emulator`]) listening for one LLRP
 //! client at a time, inventorying a [`SimpleField`] of static tags, until SIGINT or SIGTERM.
+//! The fault-injection switches (`--drop-connection-after`, `--stop-keepalives-after`,
+//! `--malformed-report-after`, `--error-message-after`, `--response-delay-ms`) set the
+//! library's [`FaultPlan`] and [`llrp::emulator::Faults`].
 //!
 //! The address it bound is printed on stderr as `listening on ADDR` (with `--listen
 //! 127.0.0.1:0` the port is the one the OS chose), so that scripts and tests can connect.
 
 use std::sync::atomic::Ordering;
+use std::time::Duration;
 
-use llrp::emulator::{EmulatorConfig, Region, SimpleField};
+use llrp::emulator::{EmulatorConfig, FaultPlan, Region, SimpleField};
 
 use super::signal::Shutdown;
 use super::CliError;
@@ -52,6 +56,52 @@ pub struct EmulateArgs {
     /// Antenna ports of the emulated reader (an R420 has 4).
     #[arg(long, default_value_t = 4, value_parser = clap::value_parser!(u16).range(1..=4))]
     pub antennas: u16,
+    /// Drop each client's connection, without a goodbye, SECS after it connected (a link
+    /// failure: the client must notice and reconnect; every new connection is dropped again).
+    #[arg(long, value_name = "SECS", value_parser = parse_delay, help_heading = FAULTS)]
+    pub drop_connection_after: Option<Duration>,
+    /// Send no KEEPALIVE from SECS after each client connected (0: none at all), whatever its
+    /// KeepaliveSpec asks: a link whose keepalives stop while the socket stays open.
+    #[arg(long, value_name = "SECS", value_parser = parse_delay, help_heading = FAULTS)]
+    pub stop_keepalives_after: Option<Duration>,
+    /// Send one malformed RO_ACCESS_REPORT (a TagReportData longer than its message; the
+    /// framing stays intact) SECS after each client connected.
+    #[arg(long, value_name = "SECS", value_parser = parse_delay, help_heading = FAULTS)]
+    pub malformed_report_after: Option<Duration>,
+    /// Send one ERROR_MESSAGE (R_DeviceError, "emulated device fault") SECS after each client
+    /// connected.
+    #[arg(long, value_name = "SECS", value_parser = parse_delay, help_heading = FAULTS)]
+    pub error_message_after: Option<Duration>,
+    /// Handle every request MS milliseconds after it arrived (a slow reader: each response
+    /// that much late; reports and keepalives go on meanwhile).
+    #[arg(long, value_name = "MS", help_heading = FAULTS)]
+    pub response_delay_ms: Option<u64>,
+}
+
+/// The `--help` heading of the fault-injection switches.
+const FAULTS: &str = "Fault injection (each client, timed from its connection)";
+
+/// A finite number of seconds, zero or more (the fault switches).
+fn parse_delay(s: &str) -> Result<Duration, String> {
+    let secs: f64 = s
+        .parse()
+        .map_err(|e| format!("{s:?} is not a number: {e}"))?;
+    if secs.is_nan() || secs < 0.0 {
+        return Err(format!("{s} is not a number of seconds, 0 or more"));
+    }
+    Duration::try_from_secs_f64(secs).map_err(|e| format!("{s} seconds: {e}"))
+}
+
+impl EmulateArgs {
+    /// The fault plan the switches ask for.
+    pub fn fault_plan(&self) -> FaultPlan {
+        FaultPlan {
+            drop_connection_after: self.drop_connection_after,
+            stop_keepalives_after: self.stop_keepalives_after,
+            malformed_report_after: self.malformed_report_after,
+            error_message_after: self.error_message_after,
+        }
+    }
 }
 
 /// The emulator's read slot for `tags` tags, µs. [`SimpleField`] reads its tags in turn, one
@@ -77,6 +127,7 @@ pub async fn run(args: EmulateArgs) -> Result<(), CliError> {
     let cfg = EmulatorConfig {
         region: args.hop_table.into(),
         antennas: args.antennas,
+        fault_plan: args.fault_plan(),
         ..EmulatorConfig::default()
     };
     let handle = llrp::emulator::spawn(&args.listen, cfg, Box::new(field))
@@ -85,6 +136,9 @@ pub async fn run(args: EmulateArgs) -> Result<(), CliError> {
             addr: args.listen.clone(),
             error,
         })?;
+    if let Some(ms) = args.response_delay_ms {
+        handle.faults.delay_responses(Duration::from_millis(ms));
+    }
     // A plain line, not a log record: scripts parse it, whatever the log filter says.
     eprintln!("listening on {}", handle.addr);
     tracing::info!(
@@ -92,15 +146,24 @@ pub async fn run(args: EmulateArgs) -> Result<(), CliError> {
         antennas = args.antennas,
         hop_table = ?args.hop_table,
         slot_us = slot_us(args.tags),
+        reads_per_s = 1e6 / slot_us(args.tags) as f64,
         "emulated R420 ready"
     );
+    let plan = args.fault_plan();
+    if plan != FaultPlan::default() || args.response_delay_ms.is_some() {
+        tracing::info!(?plan, response_delay_ms = ?args.response_delay_ms, "fault injection on");
+    }
     let signal = shutdown.recv().await;
     let stats = handle.stats.clone();
     tracing::info!(
         signal,
         sessions = stats.sessions.load(Ordering::Relaxed),
         refused = stats.refused.load(Ordering::Relaxed),
+        takeovers = stats.takeovers.load(Ordering::Relaxed),
+        stalled_clients = stats.stalled_clients.load(Ordering::Relaxed),
         reads_sent = stats.reads_sent.load(Ordering::Relaxed),
+        reads_dropped = stats.reads_dropped.load(Ordering::Relaxed),
+        reads_skipped = stats.reads_skipped.load(Ordering::Relaxed),
         "shutting down"
     );
     tokio::select! {
@@ -112,6 +175,15 @@ pub async fn run(args: EmulateArgs) -> Result<(), CliError> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn fault_delays_take_zero_and_fractions_and_refuse_negatives() {
+        assert_eq!(parse_delay("0"), Ok(Duration::ZERO));
+        assert_eq!(parse_delay("0.25"), Ok(Duration::from_millis(250)));
+        assert!(parse_delay("-1").is_err());
+        assert!(parse_delay("NaN").is_err());
+        assert!(parse_delay("soon").is_err());
+    }
 
     #[test]
     fn one_tag_is_read_every_14_ms_whatever_the_population() {

@@ -169,6 +169,7 @@ pub async fn simulate(scene: Scene, label: &str, out: &Path) -> Result<SimSummar
             done: Arc::new(done_tx),
         },
         clock: clock.clone(),
+        ..EmulatorConfig::default()
     };
     let emu = emulator::spawn("127.0.0.1:0", cfg, Box::new(field))
         .await

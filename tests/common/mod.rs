@@ -101,6 +101,11 @@ impl Emulator {
         self.child.id()
     }
 
+    /// The child process, to poll it (`try_wait`) for a bounded wait.
+    pub fn child_mut(&mut self) -> &mut Child {
+        &mut self.child
+    }
+
     /// Waits for the child to exit on its own.
     pub fn wait(&mut self) -> std::process::ExitStatus {
         self.child.wait().expect("wait for emulator")

@@ -49,6 +49,19 @@ pub trait TagField: Send {
         to_us: u64,
         out: &mut Vec<FieldRead>,
     );
+
+    /// Passes over the interval (`from_us`, `to_us`] without producing its reads, returning
+    /// how many there would have been. With timer ticks the emulator skips what it would only
+    /// drop: an interval during which its client's report backlog is full, or the oldest part
+    /// of a lag behind real time longer than `MAX_FIELD_LAG` (a machine too slow for the
+    /// field's rate); manual ticks (the simulator) never skip. The default produces the reads
+    /// and counts them (so a stateful field loses them as a reader would); a field that can
+    /// count them cheaply should override it.
+    fn skip(&mut self, ctx: &FieldContext<'_>, from_us: u64, to_us: u64) -> u64 {
+        let mut reads = Vec::new();
+        self.advance(ctx, from_us, to_us, &mut reads);
+        reads.len() as u64
+    }
 }
 
 /// The 1-based channel in use at time `t_us` when hopping through `n` channels in table order
@@ -150,6 +163,14 @@ impl TagField for SimpleField {
             });
         }
     }
+
+    fn skip(&mut self, ctx: &FieldContext<'_>, from_us: u64, to_us: u64) -> u64 {
+        if self.epcs.is_empty() || ctx.antennas.is_empty() || ctx.hop_table_khz.is_empty() {
+            return 0;
+        }
+        // One read per slot, as `advance` makes them.
+        (to_us / self.slot_us).saturating_sub(from_us / self.slot_us)
+    }
 }
 
 #[cfg(test)]
@@ -174,6 +195,24 @@ mod tests {
         assert_eq!(channel_at(1_999_999, 2_000_000, 16), 1);
         assert_eq!(channel_at(2_000_000, 2_000_000, 16), 2);
         assert_eq!(channel_at(32_000_000, 2_000_000, 16), 1);
+    }
+
+    #[test]
+    fn skipping_counts_what_advancing_would_produce() {
+        let table: Vec<u32> = (0..16).map(|i| 920_625 + 250 * i).collect();
+        let ctx = FieldContext {
+            antennas: &[1, 2],
+            hop_table_khz: &table,
+            dwell_us: 2_000_000,
+            mode_identifier: 1000,
+            session: 2,
+        };
+        let mut f = SimpleField::new(7, 3, 1_400);
+        for (from, to) in [(0, 1_000_000), (1_399, 1_401), (5_000, 5_000), (9_000, 100)] {
+            let mut reads = Vec::new();
+            f.advance(&ctx, from, to, &mut reads);
+            assert_eq!(f.skip(&ctx, from, to), reads.len() as u64, "({from}, {to}]");
+        }
     }
 
     #[test]

@@ -1,33 +1,49 @@
 //! An LLRP server that behaves like the Impinj R420 of the conformance captures, for tests,
 //! the demo and the scene simulator.
 //!
-//! It accepts one client at a time (a second gets a ConnectionAttemptEvent with
-//! `Failed_Client_Connection_Exists` and is closed, as a reader does); answers every message of
-//! an inventory session; validates ROSpecs ([`validate`]); sends keepalives per the client's
+//! It keeps one established connection at a time, as LLRP 1.0.1 section 18.1 asks: a second
+//! (momentary) connection makes the emulator tell the established client so
+//! (ConnectionAttemptEvent `Another_Connection_Attempted`); if that works, the newcomer gets
+//! a ConnectionAttemptEvent `Failed_Client_Connection_Exists` and is closed, and if the
+//! established connection is broken (the event cannot be written: a client that stopped
+//! reading for [`EmulatorConfig::takeover_after`], or a socket error) the established
+//! connection is closed and the newcomer becomes the established one. It answers every message
+//! of an inventory session; validates ROSpecs ([`validate`]); holds AccessSpecs without
+//! executing them (no access operations are emulated); sends keepalives per the client's
 //! KeepaliveSpec; and while a ROSpec is active streams RO_ACCESS_REPORTs of the reads a
 //! [`TagField`] produces, with the fields the ROReportSpec selects and the Impinj phase, peak
-//! RSSI and Doppler once IMPINJ_ENABLE_EXTENSIONS succeeded. [`Faults`] switches inject the
-//! failures a client must survive.
+//! RSSI and Doppler once IMPINJ_ENABLE_EXTENSIONS succeeded.
+//!
+//! Output is queued and written as the socket takes it, so the emulator keeps answering,
+//! ticking and watching for shutdown whatever the client does: a client that reads slower than
+//! the field produces loses the reads beyond [`EmulatorConfig::report_backlog_bytes`] (counted,
+//! and reported with a ReportBufferOverflowErrorEvent, as a reader whose report buffer is full
+//! does); one whose socket takes nothing for [`EmulatorConfig::write_timeout`] is given up.
+//! [`Faults`] switches and a [`FaultPlan`] inject the failures a client must survive.
 
 pub mod field;
+mod outbox;
 pub mod r420;
 pub mod validate;
 
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, VecDeque};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::Arc;
 use std::time::Duration;
 
 use bytes::Bytes;
-use futures::{SinkExt, StreamExt};
+use futures::StreamExt;
+use tokio::io::AsyncWriteExt;
+use tokio::net::tcp::OwnedWriteHalf;
 use tokio::net::{TcpListener, TcpStream};
-use tokio::sync::{watch, Mutex};
+use tokio::sync::{mpsc, watch, Mutex};
 use tokio::task::JoinHandle;
 use tokio::time::Instant;
-use tokio_util::codec::Framed;
+use tokio_util::codec::FramedRead;
 
 use crate::framer::{Frame, LlrpCodec};
 use crate::message::{msg_type, Message, MessageBody};
+use crate::params::access::{AccessSpec, ACCESS_COMMAND_TYPE, ACCESS_SPEC_STOP_TRIGGER_TYPE};
 use crate::params::capabilities::ReaderCapabilities;
 use crate::params::config::{
     AccessReportSpec, AntennaProperties, EventsAndReports, GpiPortCurrentState, GpoWriteData,
@@ -35,17 +51,44 @@ use crate::params::config::{
 };
 use crate::params::custom::CustomParam;
 use crate::params::report::{
-    connection_status, ConnectionAttemptEvent, EpcParam, ReaderEventNotificationData, RoSpecEvent,
-    TagReportData,
+    connection_status, ConnectionAttemptEvent, ConnectionCloseEvent, EpcParam,
+    ReaderEventNotificationData, ReportBufferOverflowErrorEvent, RoSpecEvent, TagReportData,
 };
 use crate::params::rospec::ro_report_trigger;
 use crate::params::rospec::{RoReportSpec, RoSpec, SpecParameter, TagReportContentSelector};
 use crate::params::status::{status_code as sc, LlrpStatus, Timestamp};
+use outbox::{Kind, Notice, Outbox};
 
 pub use field::{FieldContext, FieldRead, SimpleField, TagField};
 pub use r420::{r420_capabilities, Region};
 
 pub use crate::clock::{Clock, SystemClock, VirtualClock};
+
+/// Default [`EmulatorConfig::write_timeout`].
+pub const DEFAULT_WRITE_TIMEOUT: Duration = Duration::from_secs(10);
+/// Default [`EmulatorConfig::takeover_after`].
+pub const DEFAULT_TAKEOVER_AFTER: Duration = Duration::from_secs(1);
+/// Default [`EmulatorConfig::report_backlog_bytes`]: 4 MiB, about 50,000 single-read
+/// RO_ACCESS_REPORTs with the Impinj fields (80 bytes each), or 50 ms of the fastest
+/// [`SimpleField`] the CLI runs (10,000 tags, one read per µs).
+pub const DEFAULT_REPORT_BACKLOG_BYTES: usize = 4 << 20;
+/// With timer ticks, the most reader time one tick generates reads for, in tick periods: a
+/// late tick leaves the rest to the next ones (which catch up at up to this many times real
+/// time), so that the work of one tick stays bounded and the emulator keeps answering
+/// whatever the load.
+pub const MAX_TICK_SPAN_PERIODS: u32 = 4;
+/// With timer ticks, how far the field may lag real time (a machine that cannot keep up with
+/// the field's rate) before the oldest reads are skipped, counted in [`Stats::reads_skipped`].
+pub const MAX_FIELD_LAG: Duration = Duration::from_secs(1);
+/// Reports are queued in chunks of about this many bytes (whole messages): what an urgent
+/// event (a ConnectionAttemptEvent, a shutdown's ConnectionCloseEvent) may wait behind.
+const REPORT_CHUNK_BYTES: usize = 64 << 10;
+/// How long a shutdown waits for the ConnectionCloseEvent to reach the client.
+pub const CLOSE_GRACE: Duration = Duration::from_millis(250);
+/// How long a refused connection's ConnectionAttemptEvent may take to write.
+const REFUSE_GRACE: Duration = Duration::from_secs(1);
+/// Momentary connections queued for the session to judge; more at once are refused outright.
+const MOMENTARY_QUEUE: usize = 16;
 
 /// What advances the tag field and sends the reports due.
 #[derive(Clone)]
@@ -74,6 +117,21 @@ pub struct EmulatorConfig {
     pub ticks: Ticks,
     /// The reader clock.
     pub clock: Arc<dyn Clock>,
+    /// How long output may wait on a client socket that takes no bytes before the emulator
+    /// gives the client up and closes the connection (a client that stopped reading).
+    pub write_timeout: Duration,
+    /// How long the established client's socket must have taken no bytes, when a second
+    /// connection arrives, for the emulator to judge the established connection broken and
+    /// hand the reader to the newcomer (LLRP 1.0.1 section 18.1: the notice to the established
+    /// connection "results in a TCP error").
+    pub takeover_after: Duration,
+    /// Most bytes of RO_ACCESS_REPORTs queued for a client that reads slower than the field
+    /// produces, with timer ticks (manual ticks wait for the client instead). The reads beyond
+    /// are dropped, counted in [`Stats::reads_dropped`] and announced with a
+    /// ReportBufferOverflowErrorEvent.
+    pub report_backlog_bytes: usize,
+    /// Faults every session suffers at set times after its client connected.
+    pub fault_plan: FaultPlan,
 }
 
 impl Default for EmulatorConfig {
@@ -83,6 +141,10 @@ impl Default for EmulatorConfig {
             antennas: 4,
             ticks: Ticks::Every(Duration::from_millis(10)),
             clock: Arc::new(SystemClock),
+            write_timeout: DEFAULT_WRITE_TIMEOUT,
+            takeover_after: DEFAULT_TAKEOVER_AFTER,
+            report_backlog_bytes: DEFAULT_REPORT_BACKLOG_BYTES,
+            fault_plan: FaultPlan::default(),
         }
     }
 }
@@ -132,7 +194,8 @@ impl Faults {
     pub fn send_error_message(&self) {
         self.send_error_message.store(true, Ordering::SeqCst);
     }
-    /// Delays every response by `d` (zero: no delay).
+    /// Delays every response by `d` (zero: no delay): each request is handled `d` after it
+    /// arrived, in order, while reports, keepalives and shutdown go on.
     pub fn delay_responses(&self, d: Duration) {
         self.response_delay_ms
             .store(d.as_millis() as u64, Ordering::SeqCst);
@@ -142,19 +205,44 @@ impl Faults {
     }
 }
 
+/// Faults each session suffers at set times after its client connected (checked at each
+/// tick), for runs that cannot switch [`Faults`] by hand: `tagsight emulate`'s switches.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct FaultPlan {
+    /// Drop the connection, without a goodbye, this long after the client connected.
+    pub drop_connection_after: Option<Duration>,
+    /// Send no keepalives from this long after the client connected (zero: none at all).
+    pub stop_keepalives_after: Option<Duration>,
+    /// Send one malformed RO_ACCESS_REPORT this long after the client connected.
+    pub malformed_report_after: Option<Duration>,
+    /// Send one ERROR_MESSAGE (R_DeviceError) this long after the client connected.
+    pub error_message_after: Option<Duration>,
+}
+
 /// Counters of what the emulator did.
 #[derive(Debug, Default)]
 pub struct Stats {
-    /// Clients served.
+    /// Clients served (established connections).
     pub sessions: AtomicU64,
     /// Clients refused because one was connected.
     pub refused: AtomicU64,
+    /// Momentary connections that became the established one because the established
+    /// connection was broken (LLRP 1.0.1 section 18.1).
+    pub takeovers: AtomicU64,
+    /// Clients given up because their socket took no bytes for the write timeout.
+    pub stalled_clients: AtomicU64,
     /// KEEPALIVE_ACKs received.
     pub keepalive_acks: AtomicU64,
     /// KEEPALIVEs sent.
     pub keepalives_sent: AtomicU64,
-    /// Tag reads sent.
+    /// Tag reads sent (queued for the client).
     pub reads_sent: AtomicU64,
+    /// Tag reads dropped because the client's report backlog was full (it reads slower than
+    /// the field produces).
+    pub reads_dropped: AtomicU64,
+    /// Tag reads skipped because the field lagged real time by more than [`MAX_FIELD_LAG`]
+    /// (the emulator itself could not keep up with the field's rate on this machine).
+    pub reads_skipped: AtomicU64,
     /// Messages received that did not decode.
     pub bad_messages: AtomicU64,
 }
@@ -172,7 +260,8 @@ pub struct EmulatorHandle {
 }
 
 impl EmulatorHandle {
-    /// Stops listening, closes the client and waits for the tasks to end.
+    /// Stops listening, closes the client (a ConnectionCloseEvent first, for at most
+    /// [`CLOSE_GRACE`]) and waits for the tasks to end.
     pub async fn shutdown(self) {
         let _ = self.shutdown.send(true);
         let _ = self.task.await;
@@ -197,7 +286,6 @@ pub async fn spawn(
         cfg,
         faults: faults.clone(),
         stats: stats.clone(),
-        busy: AtomicBool::new(false),
         field: Mutex::new(field),
     });
     let task = tokio::spawn(accept_loop(listener, shared, rx));
@@ -214,8 +302,13 @@ struct Shared {
     cfg: EmulatorConfig,
     faults: Arc<Faults>,
     stats: Arc<Stats>,
-    busy: AtomicBool,
     field: Mutex<Box<dyn TagField>>,
+}
+
+/// The task serving the established connection, and where it takes momentary ones.
+struct Established {
+    task: JoinHandle<()>,
+    momentary: mpsc::Sender<TcpStream>,
 }
 
 async fn accept_loop(
@@ -223,33 +316,82 @@ async fn accept_loop(
     shared: Arc<Shared>,
     mut shutdown: watch::Receiver<bool>,
 ) {
-    let mut sessions = Vec::new();
+    let mut current: Option<Established> = None;
     loop {
         tokio::select! {
             r = listener.accept() => {
-                let Ok((stream, _)) = r else { continue };
+                let stream = match r {
+                    Ok((s, _)) => s,
+                    Err(e) => {
+                        // Out of file descriptors and the like: try again shortly.
+                        tracing::debug!(error = %e, "emulator accept failed");
+                        tokio::time::sleep(Duration::from_millis(10)).await;
+                        continue;
+                    }
+                };
                 stream.set_nodelay(true).ok();
-                if shared.busy.swap(true, Ordering::SeqCst) {
-                    shared.stats.refused.fetch_add(1, Ordering::Relaxed);
-                    tokio::spawn(refuse(stream, shared.cfg.clock.now_utc_us()));
-                } else {
-                    shared.stats.sessions.fetch_add(1, Ordering::Relaxed);
-                    let s = shared.clone();
-                    let rx = shutdown.clone();
-                    sessions.push(tokio::spawn(async move {
-                        if let Err(e) = Session::new(s.clone()).run(stream, rx).await {
-                            tracing::debug!(error = %e, "emulator session ended");
+                let stream = match current.as_ref() {
+                    Some(c) if !c.task.is_finished() => match c.momentary.try_send(stream) {
+                        Ok(()) => continue, // the session judges it
+                        Err(mpsc::error::TrySendError::Full(s)) => {
+                            shared.stats.refused.fetch_add(1, Ordering::Relaxed);
+                            tokio::spawn(refuse(s, shared.cfg.clock.now_utc_us()));
+                            continue;
                         }
-                        s.busy.store(false, Ordering::SeqCst);
-                    }));
+                        // The session is ending: this connection follows it.
+                        Err(mpsc::error::TrySendError::Closed(s)) => s,
+                    },
+                    _ => stream,
+                };
+                if let Some(c) = current.take() {
+                    let _ = c.task.await;
                 }
+                current = Some(establish(shared.clone(), stream, shutdown.clone()));
             }
             _ = shutdown.changed() => break,
         }
-        sessions.retain(|h| !h.is_finished());
     }
-    for s in sessions {
-        let _ = s.await;
+    if let Some(c) = current {
+        let _ = c.task.await;
+    }
+}
+
+/// Serves `stream` as the established connection, then each momentary connection that takes
+/// over from it, until one ends with none waiting.
+fn establish(
+    shared: Arc<Shared>,
+    stream: TcpStream,
+    shutdown: watch::Receiver<bool>,
+) -> Established {
+    let (tx, mut rx) = mpsc::channel(MOMENTARY_QUEUE);
+    let task = tokio::spawn(async move {
+        let mut next = Some(stream);
+        let mut first = true;
+        while let Some(stream) = next.take() {
+            shared.stats.sessions.fetch_add(1, Ordering::Relaxed);
+            if !first {
+                shared.stats.takeovers.fetch_add(1, Ordering::Relaxed);
+            }
+            first = false;
+            next = Session::new(shared.clone())
+                .run(stream, shutdown.clone(), &mut rx)
+                .await;
+            if next.is_none() && !*shutdown.borrow() {
+                // A connection that arrived as this one ended follows it.
+                next = rx.try_recv().ok();
+            }
+        }
+        rx.close();
+        while let Ok(s) = rx.try_recv() {
+            if !*shutdown.borrow() {
+                shared.stats.refused.fetch_add(1, Ordering::Relaxed);
+                tokio::spawn(refuse(s, shared.cfg.clock.now_utc_us()));
+            }
+        }
+    });
+    Established {
+        task,
+        momentary: tx,
     }
 }
 
@@ -259,14 +401,22 @@ fn connection_event(now_us: u64, status: u16) -> Message {
     Message::new(0, MessageBody::ReaderEventNotification(d))
 }
 
-async fn refuse(stream: TcpStream, now_us: u64) {
-    let mut framed = Framed::new(stream, LlrpCodec::default());
+fn encoded(m: &Message) -> Bytes {
+    Bytes::from(m.encode())
+}
+
+/// Tells a momentary connection that a client is connected, and closes it (LLRP 1.0.1
+/// section 18.1), giving up after [`REFUSE_GRACE`].
+async fn refuse(mut stream: TcpStream, now_us: u64) {
     let m = connection_event(
         now_us,
         connection_status::FAILED_CLIENT_INITIATED_CONNECTION_EXISTS,
     );
-    let _ = framed.send(&m).await;
-    let _ = SinkExt::<Bytes>::close(&mut framed).await;
+    let _ = tokio::time::timeout(REFUSE_GRACE, async {
+        stream.write_all(&m.encode()).await?;
+        stream.shutdown().await
+    })
+    .await;
 }
 
 /// Maps a request type number to its response type number, for requests that failed to
@@ -284,6 +434,11 @@ fn response_type_for(ty: u16) -> Option<u16> {
         t::ENABLE_ROSPEC => t::ENABLE_ROSPEC_RESPONSE,
         t::DISABLE_ROSPEC => t::DISABLE_ROSPEC_RESPONSE,
         t::GET_ROSPECS => t::GET_ROSPECS_RESPONSE,
+        t::ADD_ACCESSSPEC => t::ADD_ACCESSSPEC_RESPONSE,
+        t::DELETE_ACCESSSPEC => t::DELETE_ACCESSSPEC_RESPONSE,
+        t::ENABLE_ACCESSSPEC => t::ENABLE_ACCESSSPEC_RESPONSE,
+        t::DISABLE_ACCESSSPEC => t::DISABLE_ACCESSSPEC_RESPONSE,
+        t::GET_ACCESSSPECS => t::GET_ACCESSSPECS_RESPONSE,
         t::CLOSE_CONNECTION => t::CLOSE_CONNECTION_RESPONSE,
         _ => return None,
     })
@@ -299,11 +454,44 @@ struct Active {
     stop_at: Option<Instant>,
 }
 
+/// How timer ticks bound their work (manual ticks have none of this: they wait for the
+/// client and never skip).
+#[derive(Clone, Copy)]
+struct Pacing {
+    /// [`EmulatorConfig::report_backlog_bytes`].
+    backlog_limit: usize,
+    /// The most reader time, µs, one tick generates reads for.
+    max_span_us: u64,
+    /// [`MAX_FIELD_LAG`], µs.
+    max_lag_us: u64,
+}
+
+/// Why a session's loop ended.
+enum End {
+    /// The emulator shuts down: say goodbye (ConnectionCloseEvent) and close.
+    Shutdown,
+    /// The connection is over (closed by either side, broken, given up, dropped by a fault).
+    Over,
+}
+
+/// Whether a planned fault at `after` is due `elapsed` into the session (once).
+fn plan_due(fired: &mut bool, after: Option<Duration>, elapsed: Duration) -> bool {
+    match after {
+        Some(a) if !*fired && elapsed >= a => {
+            *fired = true;
+            true
+        }
+        _ => false,
+    }
+}
+
 struct Session {
     shared: Arc<Shared>,
     caps: ReaderCapabilities,
     hop_table_khz: Vec<u32>,
     rospecs: BTreeMap<u32, RoSpec>,
+    /// AccessSpecs in the order they were added (held, not executed).
+    access_specs: Vec<AccessSpec>,
     active: Option<Active>,
     keepalive: Option<Duration>,
     extensions: bool,
@@ -313,6 +501,8 @@ struct Session {
     pending_reports: Vec<TagReportData>,
     field_time_us: u64,
     reads: Vec<FieldRead>,
+    /// Reads are being dropped for a full backlog (until it drains to half).
+    overflowing: bool,
 }
 
 impl Session {
@@ -324,6 +514,7 @@ impl Session {
             caps,
             hop_table_khz,
             rospecs: BTreeMap::new(),
+            access_specs: Vec::new(),
             active: None,
             keepalive: None,
             extensions: false,
@@ -333,6 +524,7 @@ impl Session {
             pending_reports: Vec::new(),
             field_time_us: 0,
             reads: Vec::new(),
+            overflowing: false,
         }
     }
 
@@ -346,16 +538,36 @@ impl Session {
         id
     }
 
+    /// Serves one established connection until it ends. Returns the momentary connection
+    /// that takes over, if one was waiting when the connection ended other than by shutdown
+    /// (the others waiting are refused).
     async fn run(
         mut self,
         stream: TcpStream,
         mut shutdown: watch::Receiver<bool>,
-    ) -> Result<(), crate::framer::FrameError> {
-        let mut framed = Framed::new(stream, LlrpCodec::default());
-        framed
-            .send(&connection_event(self.now_us(), connection_status::SUCCESS))
-            .await?;
-        let mut ticks = self.shared.cfg.ticks.clone();
+        momentary: &mut mpsc::Receiver<TcpStream>,
+    ) -> Option<TcpStream> {
+        let shared = self.shared.clone();
+        let cfg = &shared.cfg;
+        let faults = shared.faults.clone();
+        let stats = shared.stats.clone();
+        let (rd, mut wr) = stream.into_split();
+        let mut frames = FramedRead::new(rd, LlrpCodec::default());
+        let mut out = Outbox::new();
+        let mut notices = Vec::new();
+        // Momentary connections whose ConnectionAttemptEvent is queued here, oldest first.
+        let mut waiting: VecDeque<(u64, TcpStream)> = VecDeque::new();
+        let mut next_probe = 0u64;
+        let mut momentary_open = true;
+        out.push(
+            encoded(&connection_event(self.now_us(), connection_status::SUCCESS)),
+            Kind::Control,
+            None,
+        );
+        let connected_at = Instant::now();
+        let plan = cfg.fault_plan.clone();
+        let (mut drop_fired, mut malformed_fired, mut error_fired) = (false, false, false);
+        let mut ticks = cfg.ticks.clone();
         let mut timer = match &ticks {
             Ticks::Every(d) => {
                 let mut t = tokio::time::interval(*d);
@@ -364,73 +576,206 @@ impl Session {
             }
             Ticks::Manual { .. } => None,
         };
+        let manual = matches!(ticks, Ticks::Manual { .. });
+        let pacing = match &ticks {
+            Ticks::Every(d) => Some(Pacing {
+                backlog_limit: cfg.report_backlog_bytes,
+                max_span_us: (*d * MAX_TICK_SPAN_PERIODS).as_micros().max(1) as u64,
+                max_lag_us: MAX_FIELD_LAG.as_micros() as u64,
+            }),
+            Ticks::Manual { .. } => None,
+        };
         let mut next_keepalive: Option<Instant> = None;
-        let faults = self.shared.faults.clone();
-        let shared = self.shared.clone();
+        // Requests waiting out the response delay fault, in order.
+        let mut inbox: VecDeque<(Instant, Frame)> = VecDeque::new();
+        // CLOSE_CONNECTION answered: nothing more is read; close once the answer is out.
+        let mut closing = false;
         let mut field = shared.field.lock().await;
-        loop {
+        let end = loop {
+            if closing && !out.has_bytes() {
+                break End::Over;
+            }
+            let stall_limit = if waiting.is_empty() {
+                cfg.write_timeout
+            } else {
+                cfg.takeover_after.min(cfg.write_timeout)
+            };
+            let stall_at = out.has_bytes().then(|| out.last_progress() + stall_limit);
+            let inbox_due = inbox.front().map(|(t, _)| *t);
             let keepalive_due = next_keepalive;
+            let mut answered = false;
+            let mut ticked = false;
+            if *shutdown.borrow() {
+                break End::Shutdown;
+            }
             tokio::select! {
-                f = framed.next() => {
-                    let f = match f {
-                        Some(Ok(f)) => f,
-                        Some(Err(e)) => return Err(e),
-                        None => return Ok(()),
-                    };
-                    let (replies, close) = self.handle(&f);
-                    let delay = faults.response_delay_ms.load(Ordering::SeqCst);
-                    if delay > 0 && !replies.is_empty() {
-                        tokio::time::sleep(Duration::from_millis(delay)).await;
+                _ = shutdown.changed() => break End::Shutdown,
+                f = frames.next(), if !closing => match f {
+                    Some(Ok(f)) => {
+                        let delay = faults.response_delay_ms.load(Ordering::SeqCst);
+                        if delay == 0 && inbox.is_empty() {
+                            closing = self.answer(&f, &mut out);
+                            answered = true;
+                        } else {
+                            inbox.push_back((Instant::now() + Duration::from_millis(delay), f));
+                        }
                     }
-                    for m in &replies {
-                        framed.send(m).await?;
+                    Some(Err(e)) => {
+                        tracing::debug!(error = %e, "emulator session: unreadable stream");
+                        break End::Over;
                     }
-                    if close {
-                        return Ok(());
+                    None => break End::Over,
+                },
+                _ = sleep_until_opt(inbox_due), if !closing => {
+                    if let Some((_, f)) = inbox.pop_front() {
+                        closing = self.answer(&f, &mut out);
+                        answered = true;
                     }
-                    next_keepalive = match (self.keepalive, next_keepalive) {
-                        (Some(p), None) => Some(Instant::now() + p),
-                        (Some(_), k) => k,
-                        (None, _) => None,
-                    };
                 }
-                manual = next_tick(&mut timer, &mut ticks) => {
-                    if Faults::take(&faults.drop_connection) {
-                        return Ok(()); // dropping `framed` closes the socket without a goodbye
+                r = wr.write(out.front()), if out.has_bytes() => match r {
+                    Ok(n) if n > 0 => out.advance(n),
+                    Ok(_) => break End::Over,
+                    Err(e) => {
+                        tracing::debug!(error = %e, "emulator session: write failed");
+                        break End::Over;
                     }
-                    if Faults::take(&faults.send_malformed) {
-                        framed.send(Bytes::from_static(MALFORMED_REPORT)).await?;
+                },
+                t = next_tick(&mut timer, &mut ticks) => {
+                    let elapsed = connected_at.elapsed();
+                    if Faults::take(&faults.drop_connection)
+                        || plan_due(&mut drop_fired, plan.drop_connection_after, elapsed)
+                    {
+                        break End::Over; // dropping the socket closes it without a goodbye
                     }
-                    if Faults::take(&faults.send_error_message) {
+                    if Faults::take(&faults.send_malformed)
+                        || plan_due(&mut malformed_fired, plan.malformed_report_after, elapsed)
+                    {
+                        out.push(Bytes::from_static(MALFORMED_REPORT), Kind::Control, None);
+                    }
+                    if Faults::take(&faults.send_error_message)
+                        || plan_due(&mut error_fired, plan.error_message_after, elapsed)
+                    {
                         let id = self.next_id();
                         let m = Message::new(id, MessageBody::ErrorMessage(LlrpStatus::error(
                             sc::R_DEVICE_ERROR,
                             "emulated device fault",
                         )));
-                        framed.send(&m).await?;
+                        out.push(encoded(&m), Kind::Control, None);
                     }
-                    for m in self.produce_reports(field.as_mut()) {
-                        framed.send(&m).await?;
-                    }
-                    if let (Some(t), Ticks::Manual { done, .. }) = (manual, &ticks) {
-                        done.send_replace(t);
+                    self.produce_reports(field.as_mut(), pacing, &mut out);
+                    ticked = true;
+                    if let (Some(t), true) = (t, manual) {
+                        out.push(Bytes::new(), Kind::Control, Some(Notice::Done(t)));
                     }
                 }
                 _ = sleep_until_opt(keepalive_due) => {
                     if let Some(p) = self.keepalive {
-                        if !faults.stop_keepalives.load(Ordering::SeqCst) {
+                        let planned_stop = plan
+                            .stop_keepalives_after
+                            .is_some_and(|a| connected_at.elapsed() >= a);
+                        if !faults.stop_keepalives.load(Ordering::SeqCst) && !planned_stop {
                             let id = self.next_id();
-                            framed.send(&Message::new(id, MessageBody::Keepalive)).await?;
-                            self.shared.stats.keepalives_sent.fetch_add(1, Ordering::Relaxed);
+                            let m = Message::new(id, MessageBody::Keepalive);
+                            out.push(encoded(&m), Kind::Control, None);
+                            stats.keepalives_sent.fetch_add(1, Ordering::Relaxed);
                         }
                         next_keepalive = Some(Instant::now() + p);
                     } else {
                         next_keepalive = None;
                     }
                 }
-                _ = shutdown.changed() => return Ok(()),
+                s = momentary.recv(), if momentary_open => match s {
+                    Some(s) => {
+                        let id = next_probe;
+                        next_probe += 1;
+                        waiting.push_back((id, s));
+                        let m = connection_event(
+                            self.now_us(),
+                            connection_status::ANOTHER_CONNECTION_ATTEMPTED,
+                        );
+                        out.push_next(encoded(&m), Some(Notice::Probe(id)));
+                    }
+                    None => momentary_open = false,
+                },
+                _ = sleep_until_opt(stall_at) => {
+                    let stalled = out.last_progress().elapsed();
+                    if waiting.is_empty() {
+                        stats.stalled_clients.fetch_add(1, Ordering::Relaxed);
+                        tracing::warn!(
+                            ?stalled,
+                            "emulator: the client has read nothing for the write timeout; \
+                             closing its connection"
+                        );
+                    } else {
+                        tracing::warn!(
+                            ?stalled,
+                            "emulator: another client is connecting and the established one \
+                             reads nothing; the newcomer takes over (LLRP 1.0.1 section 18.1)"
+                        );
+                    }
+                    break End::Over;
+                }
+            }
+            if ticked {
+                // A tick may be the heavy part of the loop (10,000 reads): let the runtime
+                // poll its drivers (signals, timers, sockets) before the next one.
+                tokio::task::yield_now().await;
+            }
+            if answered {
+                next_keepalive = match (self.keepalive, next_keepalive) {
+                    (Some(p), None) => Some(Instant::now() + p),
+                    (Some(_), k) => k,
+                    (None, _) => None,
+                };
+            }
+            out.settle(&mut notices);
+            for n in notices.drain(..) {
+                match n {
+                    Notice::Done(t) => {
+                        if let Ticks::Manual { done, .. } = &ticks {
+                            done.send_replace(t);
+                        }
+                    }
+                    Notice::Probe(id) => {
+                        if let Some(i) = waiting.iter().position(|(w, _)| *w == id) {
+                            if let Some((_, s)) = waiting.remove(i) {
+                                stats.refused.fetch_add(1, Ordering::Relaxed);
+                                tokio::spawn(refuse(s, self.now_us()));
+                            }
+                        }
+                    }
+                }
+            }
+        };
+        drop(field);
+        match end {
+            End::Shutdown => {
+                goodbye(&mut wr, &mut out, self.now_us()).await;
+                None
+            }
+            End::Over => {
+                let mut rest = waiting.into_iter().map(|(_, s)| s);
+                let next = rest.next();
+                for s in rest {
+                    stats.refused.fetch_add(1, Ordering::Relaxed);
+                    tokio::spawn(refuse(s, self.now_us()));
+                }
+                next
             }
         }
+    }
+
+    /// Answers one request into `out`; returns whether the connection closes after it.
+    fn answer(&mut self, f: &Frame, out: &mut Outbox) -> bool {
+        let (replies, close) = self.handle(f);
+        if !replies.is_empty() {
+            let mut w = Vec::new();
+            for m in &replies {
+                m.encode_into(&mut w);
+            }
+            out.push(Bytes::from(w), Kind::Control, None);
+        }
+        close
     }
 
     /// Answers one message: the replies to send and whether to close afterwards.
@@ -566,9 +911,28 @@ impl Session {
                 status: LlrpStatus::success(),
                 rospecs: self.rospecs.values().cloned().collect(),
             }),
+            B::AddAccessSpec(spec) => reply(B::AddAccessSpecResponse(self.add_access_spec(spec))),
+            B::DeleteAccessSpec { access_spec_id } => {
+                let status = if access_spec_id == 0 {
+                    self.access_specs.clear();
+                    LlrpStatus::success()
+                } else if let Some(i) = self.access_spec_index(access_spec_id) {
+                    self.access_specs.remove(i);
+                    LlrpStatus::success()
+                } else {
+                    no_such_access_spec(access_spec_id)
+                };
+                reply(B::DeleteAccessSpecResponse(status))
+            }
+            B::EnableAccessSpec { access_spec_id } => reply(B::EnableAccessSpecResponse(
+                self.set_access_spec_state(access_spec_id, true),
+            )),
+            B::DisableAccessSpec { access_spec_id } => reply(B::DisableAccessSpecResponse(
+                self.set_access_spec_state(access_spec_id, false),
+            )),
             B::GetAccessSpecs => reply(B::GetAccessSpecsResponse {
                 status: LlrpStatus::success(),
-                access_specs: Vec::new(),
+                access_specs: self.access_specs.clone(),
             }),
             B::ImpinjEnableExtensions => {
                 self.extensions = true;
@@ -597,6 +961,108 @@ impl Session {
                 );
                 reply(B::ErrorMessage(s))
             }
+        }
+    }
+
+    /// Checks and holds an ADD_ACCESSSPEC's AccessSpec (LLRP 1.0.1 section 11.1.1: it must
+    /// arrive disabled; its AccessSpecID is the client's, not 0, and unique). No access
+    /// operation is ever executed: the spec is held, enabled and disabled, reported by
+    /// GET_ACCESSSPECS and deleted, as a reader does, and tag reports carry no OpSpec results.
+    fn add_access_spec(&mut self, spec: AccessSpec) -> LlrpStatus {
+        use validate::{field_error_at, missing_at};
+        const ACCESS_SPEC: u16 = <AccessSpec as crate::wire::TlvParam>::TYPE;
+        let id = spec.access_spec_id;
+        let max = self
+            .caps
+            .llrp
+            .as_ref()
+            .map_or(0, |l| l.max_num_access_specs);
+        if id == 0 {
+            return field_error_at(
+                &[ACCESS_SPEC],
+                0,
+                sc::A_INVALID,
+                "AccessSpecID 0 is illegal".into(),
+            );
+        }
+        if self.access_spec_index(id).is_some() {
+            return field_error_at(
+                &[ACCESS_SPEC],
+                0,
+                sc::A_INVALID,
+                format!("AccessSpec {id} exists; DELETE_ACCESSSPEC it first"),
+            );
+        }
+        if spec.antenna_id > self.shared.cfg.antennas {
+            return field_error_at(
+                &[ACCESS_SPEC],
+                1,
+                sc::A_OUT_OF_RANGE,
+                format!(
+                    "AntennaID {} out of range 0..={}",
+                    spec.antenna_id, self.shared.cfg.antennas
+                ),
+            );
+        }
+        if spec.protocol_id != 1 {
+            return field_error_at(
+                &[ACCESS_SPEC],
+                2,
+                sc::A_OUT_OF_RANGE,
+                format!(
+                    "ProtocolID {} not supported (1: EPCGlobal Class 1 Gen 2)",
+                    spec.protocol_id
+                ),
+            );
+        }
+        if spec.current_state {
+            return field_error_at(
+                &[ACCESS_SPEC],
+                3,
+                sc::A_INVALID,
+                "an AccessSpec must be added disabled (CurrentState false); ENABLE_ACCESSSPEC it"
+                    .into(),
+            );
+        }
+        for (ty, name) in [
+            (ACCESS_SPEC_STOP_TRIGGER_TYPE, "AccessSpecStopTrigger"),
+            (ACCESS_COMMAND_TYPE, "AccessCommand"),
+        ] {
+            if !spec.has_param(ty) {
+                return missing_at(&[ACCESS_SPEC], ty, format!("AccessSpec {id} has no {name}"));
+            }
+        }
+        if self.access_specs.len() >= max as usize {
+            return LlrpStatus::error(
+                sc::M_OVERFLOW_PARAMETER,
+                format!("the reader holds at most {max} AccessSpecs"),
+            );
+        }
+        self.access_specs.push(spec);
+        LlrpStatus::success()
+    }
+
+    fn access_spec_index(&self, id: u32) -> Option<usize> {
+        self.access_specs
+            .iter()
+            .position(|s| s.access_spec_id == id)
+    }
+
+    /// ENABLE_ACCESSSPEC (true) or DISABLE_ACCESSSPEC (false) of one AccessSpec, or of all
+    /// with ID 0.
+    fn set_access_spec_state(&mut self, id: u32, active: bool) -> LlrpStatus {
+        if id == 0 {
+            for s in &mut self.access_specs {
+                s.current_state = active;
+            }
+            return LlrpStatus::success();
+        }
+        match self.access_spec_index(id) {
+            Some(i) => {
+                self.access_specs[i].current_state = active;
+                LlrpStatus::success()
+            }
+            None => no_such_access_spec(id),
         }
     }
 
@@ -682,6 +1148,7 @@ impl Session {
         }
         if reset {
             self.rospecs.clear();
+            self.access_specs.clear();
             self.active = None;
             self.keepalive = None;
             self.events.clear();
@@ -761,20 +1228,32 @@ impl Session {
         }
     }
 
-    /// Advances the field to now and returns the RO_ACCESS_REPORTs due.
-    fn produce_reports(&mut self, field: &mut dyn TagField) -> Vec<Message> {
+    /// Advances the field to now and queues the RO_ACCESS_REPORTs due in `out`. With timer
+    /// ticks (`pacing`), reads that find the backlog limit of report bytes already waiting for
+    /// the client are dropped (skipped, not generated), counted, and announced once per
+    /// episode with a ReportBufferOverflowErrorEvent (LLRP 1.0.1 section 13.2.6.6: a reader
+    /// "SHALL report a buffer overflow event whenever report data is lost"); the episode ends
+    /// when the backlog has drained to half the limit. A late tick generates reads for at
+    /// most the pacing's span and leaves the rest to the next ticks; a field lagging real time
+    /// by more than [`MAX_FIELD_LAG`] skips the oldest part.
+    fn produce_reports(
+        &mut self,
+        field: &mut dyn TagField,
+        pacing: Option<Pacing>,
+        out: &mut Outbox,
+    ) {
         let Some(active) = &self.active else {
-            return Vec::new();
+            return;
         };
         if active.stop_at.is_some_and(|t| Instant::now() >= t) {
             let id = active.rospec_id;
             self.active = None;
             self.set_state(id, 1);
-            return self
-                .flush_reports(true)
-                .into_iter()
-                .chain(self.rospec_event(1, id))
-                .collect();
+            self.flush_reports(true, out);
+            if let Some(m) = self.rospec_event(1, id) {
+                out.push(encoded(&m), Kind::Control, None);
+            }
+            return;
         }
         let now = self.now_us();
         let ctx = FieldContext {
@@ -784,27 +1263,66 @@ impl Session {
             mode_identifier: active.mode_identifier,
             session: active.session,
         };
+        let stats = &self.shared.stats;
+        let mut from = self.field_time_us;
+        let mut to = now;
+        if let Some(p) = pacing {
+            let too_late = now.saturating_sub(from).saturating_sub(p.max_lag_us);
+            if too_late > 0 {
+                let skipped = field.skip(&ctx, from, from + too_late);
+                stats.reads_skipped.fetch_add(skipped, Ordering::Relaxed);
+                from += too_late;
+            }
+            to = to.min(from.saturating_add(p.max_span_us));
+        }
+        self.field_time_us = to.max(self.field_time_us);
+        let room = match pacing {
+            None => true,
+            Some(p) if self.overflowing => out.report_bytes() < p.backlog_limit / 2,
+            Some(p) => out.report_bytes() < p.backlog_limit,
+        };
+        if !room {
+            let dropped = field.skip(&ctx, from, to);
+            stats.reads_dropped.fetch_add(dropped, Ordering::Relaxed);
+            if !self.overflowing && dropped > 0 {
+                self.overflowing = true;
+                tracing::debug!(
+                    backlog_bytes = out.report_bytes(),
+                    "emulator: the client reads slower than the field; dropping reads"
+                );
+                let mut d = ReaderEventNotificationData::new(Timestamp::Utc(now));
+                d.report_buffer_overflow_error = Some(ReportBufferOverflowErrorEvent);
+                let id = self.next_id();
+                let m = Message::new(id, MessageBody::ReaderEventNotification(d));
+                out.push(encoded(&m), Kind::Control, None);
+            }
+            return;
+        }
+        self.overflowing = false;
         self.reads.clear();
-        field.advance(&ctx, self.field_time_us, now, &mut self.reads);
-        self.field_time_us = now.max(self.field_time_us);
+        field.advance(&ctx, from, to, &mut self.reads);
         let selector = &active.report.tag_report_content_selector;
         let impinj = if self.extensions {
             impinj_enables(&active.report)
         } else {
             (false, false, false)
         };
-        for r in &self.reads {
-            self.pending_reports
-                .push(tag_report(r, selector, impinj, active.rospec_id));
-        }
-        self.shared
-            .stats
+        self.pending_reports.extend(
+            self.reads
+                .iter()
+                .map(|r| tag_report(r, selector, impinj, active.rospec_id)),
+        );
+        stats
             .reads_sent
             .fetch_add(self.reads.len() as u64, Ordering::Relaxed);
-        self.flush_reports(false)
+        self.flush_reports(false, out);
     }
 
-    fn flush_reports(&mut self, all: bool) -> Vec<Message> {
+    /// Encodes the pending tag reports into RO_ACCESS_REPORTs of N each (the ROReportSpec's
+    /// N; all in one when there is no trigger or no active ROSpec) and queues them in `out`,
+    /// in chunks of about [`REPORT_CHUNK_BYTES`] (whole messages); with `all`, the rest too,
+    /// else the rest (fewer than N) waits. Linear in the backlog.
+    fn flush_reports(&mut self, all: bool, out: &mut Outbox) {
         let n = self.active.as_ref().map_or(0, |a| {
             if a.report.ro_report_trigger == 0 {
                 0
@@ -812,27 +1330,68 @@ impl Session {
                 usize::from(a.report.n)
             }
         });
-        let mut out = Vec::new();
-        let chunk = if n == 0 {
-            self.pending_reports.len().max(1)
-        } else {
-            n
-        };
-        while self.pending_reports.len() >= chunk || (all && !self.pending_reports.is_empty()) {
-            let take = chunk.min(self.pending_reports.len());
-            let tag_reports: Vec<_> = self.pending_reports.drain(..take).collect();
+        let len = self.pending_reports.len();
+        let chunk = if n == 0 { len.max(1) } else { n };
+        let take = if all { len } else { len - len % chunk };
+        if take == 0 {
+            return;
+        }
+        let mut due = std::mem::take(&mut self.pending_reports);
+        self.pending_reports = due.split_off(take);
+        let mut due = due.into_iter();
+        let mut w = Vec::new();
+        loop {
+            let tag_reports: Vec<_> = due.by_ref().take(chunk).collect();
+            if tag_reports.is_empty() {
+                break;
+            }
             let id = self.next_id();
-            out.push(Message::new(
+            Message::new(
                 id,
                 MessageBody::RoAccessReport {
                     tag_reports,
                     rf_survey_reports: Vec::new(),
                     custom: Vec::new(),
                 },
-            ));
+            )
+            .encode_into(&mut w);
+            if w.len() >= REPORT_CHUNK_BYTES {
+                out.push(Bytes::from(std::mem::take(&mut w)), Kind::Reports, None);
+            }
         }
-        out
+        if !w.is_empty() {
+            out.push(Bytes::from(w), Kind::Reports, None);
+        }
     }
+}
+
+/// On shutdown: finishes the message being written, then tells the client the reader closes
+/// the connection (a ConnectionCloseEvent, LLRP 1.0.1 section 13.2.6.12: "Before the Reader
+/// closes a connection with the Client that is not solicited by the Client, the Reader SHALL
+/// first attempt to send" it), giving up after [`CLOSE_GRACE`] on a client that does not read.
+async fn goodbye(wr: &mut OwnedWriteHalf, out: &mut Outbox, now_us: u64) {
+    out.truncate();
+    let mut d = ReaderEventNotificationData::new(Timestamp::Utc(now_us));
+    d.connection_close = Some(ConnectionCloseEvent);
+    out.push(
+        encoded(&Message::new(0, MessageBody::ReaderEventNotification(d))),
+        Kind::Control,
+        None,
+    );
+    let mut notices = Vec::new();
+    let _ = tokio::time::timeout(CLOSE_GRACE, async {
+        out.settle(&mut notices);
+        while out.has_bytes() {
+            let n = wr.write(out.front()).await?;
+            if n == 0 {
+                break;
+            }
+            out.advance(n);
+            out.settle(&mut notices);
+        }
+        wr.shutdown().await
+    })
+    .await;
 }
 
 async fn sleep_until_opt(t: Option<Instant>) {
@@ -844,6 +1403,15 @@ async fn sleep_until_opt(t: Option<Instant>) {
 
 fn no_such_rospec(id: u32) -> LlrpStatus {
     let mut s = LlrpStatus::error(sc::M_FIELD_ERROR, format!("no ROSpec {id}"));
+    s.field_error = Some(crate::params::status::FieldError {
+        field_num: 0,
+        error_code: sc::A_INVALID,
+    });
+    s
+}
+
+fn no_such_access_spec(id: u32) -> LlrpStatus {
+    let mut s = LlrpStatus::error(sc::M_FIELD_ERROR, format!("no AccessSpec {id}"));
     s.field_error = Some(crate::params::status::FieldError {
         field_num: 0,
         error_code: sc::A_INVALID,

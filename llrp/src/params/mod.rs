@@ -4,6 +4,7 @@
 //! Children a decoder does not know are kept verbatim in an `extra` list of [`RawParam`]s and
 //! re-encoded after the known ones, so a message from newer firmware survives a round trip.
 
+pub mod access;
 pub mod capabilities;
 pub mod config;
 pub mod custom;
