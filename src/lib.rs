@@ -8,7 +8,8 @@
 //! - [`daemon`]: the actor graph: sources, sync, tasks, publisher, counters.
 //! - [`eval`]: the RF-Focus evaluation against a simulated session's ground truth (ROC,
 //!   localisation error, plots; `tagsight eval`).
-//! - [`fusion`]: the thesis' estimators as plain functions (today [`fusion::focus`], RF-Focus).
+//! - [`fusion`]: the thesis' estimators as plain functions ([`fusion::focus`], RF-Focus;
+//!   [`fusion::mvo`], RF-MVO's math).
 //! - [`model`]: value types shared by every stage: [`model::TagRead`], [`model::Epc`],
 //!   [`model::Frame`], [`model::Timestamp`].
 //! - [`results`]: what the tasks produce and the publisher sends (identities, trajectories,

@@ -6,5 +6,8 @@
 //!
 //! - [`focus`]: RF-Focus (thesis ch. 3), which tagged object on the conveyor carries which EPC,
 //!   inside the region of interest or not, and its trajectory.
+//! - [`mvo`]: RF-MVO (thesis ch. 4), the 3-D positions of stationary tags and the scale of a
+//!   monocular camera's path, from antennas and a camera moving together.
 
 pub mod focus;
+pub mod mvo;
