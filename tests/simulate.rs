@@ -57,6 +57,7 @@ async fn same_scene_and_seed_same_bytes() {
         "frames.csv",
         "truth.json",
         "manifest.toml",
+        "scene.toml",
     ] {
         let x = std::fs::read(a.path().join(f)).unwrap();
         let y = std::fs::read(b.path().join(f)).unwrap();
@@ -206,6 +207,44 @@ fn simulate_refuses_to_overwrite_a_session_without_force_and_a_recorded_one_alwa
     assert_success(&out, "simulate");
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("0.2 s (the scene's duration_s"), "{err}");
+}
+
+/// A session says how it was made: the manifest lists every override in the order applied
+/// (`--seed` and `--duration` as the `--set`s they stand for), and `scene.toml` is the
+/// effective scene, which reads back to the same world.
+#[test]
+fn a_session_records_its_overrides_and_its_effective_scene() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("s");
+    let out = tagsight(&[
+        "simulate",
+        "conveyor",
+        "--out",
+        dir.to_str().unwrap(),
+        "--seed",
+        "4",
+        "--duration",
+        "0.2",
+        "--set",
+        "world.belt.speed_mps=0.3",
+    ]);
+    assert_success(&out, "simulate");
+    let manifest = std::fs::read_to_string(dir.join("manifest.toml")).unwrap();
+    assert!(
+        manifest.contains(
+            "overrides = [\"seed=4\", \"duration_s=0.2\", \"world.belt.speed_mps=0.3\"]\n"
+        ),
+        "{manifest}"
+    );
+    let written = Scene::load(dir.join("scene.toml")).unwrap();
+    let expected = Scene::shipped_with_overrides(
+        "conveyor",
+        &["seed=4", "duration_s=0.2", "world.belt.speed_mps=0.3"],
+    )
+    .unwrap();
+    assert_eq!(written, expected);
+    // The session still replays (scene.toml is beside it, not in its way).
+    assert_success(&tagsight(&["replay", dir.to_str().unwrap()]), "replay");
 }
 
 /// The manifest binds the session to its capture (length and CRC-32): a `reader.pcap` copied

@@ -70,11 +70,9 @@ pub fn check_out_dir(dir: &Path, force: bool) -> Result<(), CliError> {
     Ok(())
 }
 
-/// Loads the scene named by `args` with every override applied.
-///
-/// # Errors
-/// [`CliError::Scene`] naming the file, key and what was expected.
-pub fn load_scene(args: &SimulateArgs) -> Result<(Scene, String), CliError> {
+/// The `--set` assignments `args` stand for, in the order they are applied: `--seed`, then
+/// `--duration`, then each `--set`.
+pub fn overrides_of(args: &SimulateArgs) -> Vec<String> {
     let mut sets = Vec::new();
     if let Some(s) = args.seed {
         sets.push(format!("seed={s}"));
@@ -83,6 +81,17 @@ pub fn load_scene(args: &SimulateArgs) -> Result<(Scene, String), CliError> {
         sets.push(format!("duration_s={d}"));
     }
     sets.extend(args.set.iter().cloned());
+    sets
+}
+
+/// Loads the scene named by `args` with every override applied, and returns the overrides.
+///
+/// # Errors
+/// [`CliError::Scene`] naming the file, key and what was expected.
+pub fn load_scene_and_overrides(
+    args: &SimulateArgs,
+) -> Result<(Scene, String, Vec<String>), CliError> {
+    let sets = overrides_of(args);
     let path = Path::new(&args.scene);
     // A file wins over a shipped name only when it is a file (a session directory called
     // "conveyor" must not shadow the shipped scene).
@@ -94,6 +103,7 @@ pub fn load_scene(args: &SimulateArgs) -> Result<(Scene, String), CliError> {
     Ok((
         scene.map_err(|e| CliError::Scene(e.to_string()))?,
         args.scene.clone(),
+        sets,
     ))
 }
 
@@ -102,7 +112,7 @@ pub fn load_scene(args: &SimulateArgs) -> Result<(Scene, String), CliError> {
 /// # Errors
 /// A scene error, or what the simulation reports.
 pub async fn run(args: SimulateArgs) -> Result<(), CliError> {
-    let (scene, label) = load_scene(&args)?;
+    let (scene, label, overrides) = load_scene_and_overrides(&args)?;
     check_out_dir(&args.out, args.force)?;
     let frames = (scene.duration_s * scene.camera.fps).ceil();
     eprintln!(
@@ -118,9 +128,10 @@ pub async fn run(args: SimulateArgs) -> Result<(), CliError> {
         scene.camera.fps,
         args.out.display()
     );
-    let summary = crate::sim::session::simulate(scene, &label, &args.out)
-        .await
-        .map_err(|e| CliError::Simulate(e.to_string()))?;
+    let summary =
+        crate::sim::session::simulate_with_overrides(scene, &label, &overrides, &args.out)
+            .await
+            .map_err(|e| CliError::Simulate(e.to_string()))?;
     let line = serde_json::to_string(&summary).map_err(|e| CliError::Simulate(e.to_string()))?;
     println!("{line}");
     Ok(())

@@ -782,6 +782,17 @@ impl Scene {
         Self::from_toml_str_with_overrides(text, &format!("{name}.toml"), overrides)
     }
 
+    /// The scene as TOML text that [`Scene::from_toml_str`] reads back to an equal scene: what
+    /// a session writes as `scene.toml`, so that it says exactly which world it was made in
+    /// (overrides and the experiment runner's variants applied).
+    ///
+    /// # Errors
+    /// The serialiser's message (a value TOML cannot hold, such as a non-finite float that
+    /// validation would have refused).
+    pub fn to_toml_text(&self) -> Result<String, String> {
+        toml::to_string(self).map_err(|e| e.to_string())
+    }
+
     /// The UTC instant (ns) of scene time `t_s`.
     pub fn utc_ns_at(&self, t_s: f64) -> i64 {
         // `as` saturates; validated scenes stay far from the limits.
@@ -2511,6 +2522,18 @@ mod tests {
 
     fn has_key(problems: &[Problem], key: &str) -> bool {
         problems.iter().any(|p| p.key == key)
+    }
+
+    #[test]
+    fn every_shipped_scene_round_trips_through_its_toml_text() {
+        for (name, _) in SHIPPED {
+            let s = Scene::shipped_with_overrides(name, &["seed=11", "duration_s=3.25"])
+                .unwrap_or_else(|e| panic!("{name}: {e}"));
+            let text = s.to_toml_text().unwrap_or_else(|e| panic!("{name}: {e}"));
+            let back = Scene::from_toml_str(&text, "scene.toml")
+                .unwrap_or_else(|e| panic!("{name}: {e}\n{text}"));
+            assert_eq!(back, s, "{name}");
+        }
     }
 
     #[test]

@@ -127,6 +127,20 @@ fn search_mode(m: scene::SearchMode) -> (u16, SearchMode) {
 /// # Errors
 /// [`SimError`] naming what failed.
 pub async fn simulate(scene: Scene, label: &str, out: &Path) -> Result<SimSummary, SimError> {
+    simulate_with_overrides(scene, label, &[], out).await
+}
+
+/// As [`simulate`], with the `--set KEY=VALUE` overrides `scene` was made with, which the
+/// manifest records (format 4) beside the effective scene written as `scene.toml`.
+///
+/// # Errors
+/// [`SimError`] naming what failed.
+pub async fn simulate_with_overrides(
+    scene: Scene,
+    label: &str,
+    overrides: &[String],
+    out: &Path,
+) -> Result<SimSummary, SimError> {
     std::fs::create_dir_all(out).map_err(io(out))?;
     let start_us = u64::try_from(scene.start_utc_ns / 1000)
         .map_err(|_| SimError::Scene("start_utc_ns must be after 1970".into()))?;
@@ -234,7 +248,11 @@ pub async fn simulate(scene: Scene, label: &str, out: &Path) -> Result<SimSummar
         .write(out.join("truth.json"))
         .map_err(|e| SimError::Video(e.to_string()))?;
     // Created at the scene's own start instant: same scene and seed, same bytes.
+    let scene_path = out.join("scene.toml");
+    let scene_text = scene.to_toml_text().map_err(SimError::Scene)?;
+    std::fs::write(&scene_path, scene_text).map_err(io(&scene_path))?;
     let mut manifest = Manifest::new(Some(label.to_owned()), Some(scene.seed), scene.start_utc_ns);
+    manifest.overrides = overrides.to_vec();
     manifest.bind_capture(&pcap_path).map_err(io(&pcap_path))?;
     let mpath = out.join("manifest.toml");
     std::fs::write(&mpath, manifest.to_toml()).map_err(io(&mpath))?;

@@ -11,6 +11,7 @@
 //! camera_mode = "MJPG 640x480 at 30 fps"  # format 2, recorded sessions: the mode it was set to
 //! capture_bytes = 48213       # format 3: the length of reader.pcap when the session was written
 //! capture_crc32 = "9a3c01fe"  # format 3: its CRC-32 (IEEE), 8 hex digits
+//! overrides = ["seed=7", "world.belt.speed_mps=0.3"]  # format 4, simulated sessions: every --set
 //! tagsight_version = "0.1.0"  # the tagsight that wrote the session
 //! created_utc = 2025-03-01T12:00:00Z  # when it was written (a TOML offset date-time)
 //! ```
@@ -21,7 +22,10 @@
 //! 3 added `capture_bytes` and `capture_crc32`, optional too: they bind the manifest to its
 //! capture, so that a `reader.pcap` copied in from another session is refused
 //! ([`Manifest::check_capture`]); a recording cut short has none (its manifest is written
-//! first), and neither has a session of format 1 or 2.
+//! first), and neither has a session of format 1 or 2. 4 added `overrides`, optional: every
+//! `--set KEY=VALUE` (with `--seed` and `--duration` as the `--set`s they stand for) a simulated
+//! session was made with, in the order applied, so that a session says how it was made; the
+//! effective scene itself is beside it as `scene.toml`.
 //!
 //! Versioning (as in `shared/docs/STYLE.md`, "Versioned file formats"): this build writes
 //! [`FORMAT_VERSION`] and reads formats [`MIN_SUPPORTED_FORMAT`] to [`FORMAT_VERSION`]. A file
@@ -39,10 +43,10 @@ use super::error::ReplayError;
 use crate::model::Timestamp;
 
 /// The session format this build writes, and the newest it reads.
-pub const FORMAT_VERSION: u32 = 3;
+pub const FORMAT_VERSION: u32 = 4;
 /// The oldest session format this build reads.
 pub const MIN_SUPPORTED_FORMAT: u32 = 1;
-/// The `min_reader_version` this build writes: formats 2 and 3 only added optional keys,
+/// The `min_reader_version` this build writes: formats 2 to 4 only added optional keys,
 /// which a format 1 reader may ignore.
 pub const WRITTEN_MIN_READER: u32 = 1;
 
@@ -56,7 +60,7 @@ const _: () = assert!(WRITTEN_MIN_READER >= 1 && WRITTEN_MIN_READER <= FORMAT_VE
 pub const MAX_MANIFEST_BYTES: u64 = 64 * 1024;
 
 /// The keys of this format, in the order they are written.
-const KEYS: [&str; 12] = [
+const KEYS: [&str; 13] = [
     "format_version",
     "min_reader_version",
     "scene",
@@ -67,6 +71,7 @@ const KEYS: [&str; 12] = [
     "camera_mode",
     "capture_bytes",
     "capture_crc32",
+    "overrides",
     "tagsight_version",
     "created_utc",
 ];
@@ -97,6 +102,9 @@ pub struct Manifest {
     /// The capture's length and CRC-32 when the session was written (format 3), binding the
     /// manifest to its `reader.pcap`.
     pub capture: Option<CaptureDigest>,
+    /// Every `--set KEY=VALUE` a simulated session was made with, in the order applied
+    /// (format 4); empty for a recorded session or one made without overrides.
+    pub overrides: Vec<String>,
     /// The tagsight version that wrote the session.
     pub tagsight_version: String,
     /// When the session was written.
@@ -151,6 +159,7 @@ impl Manifest {
             camera: None,
             camera_mode: None,
             capture: None,
+            overrides: Vec::new(),
             tagsight_version: env!("CARGO_PKG_VERSION").to_owned(),
             created_utc,
         }
@@ -223,6 +232,9 @@ impl Manifest {
                 i64::try_from(c.bytes).unwrap_or(i64::MAX).into(),
             );
             t.insert("capture_crc32".into(), format!("{:08x}", c.crc32).into());
+        }
+        if !self.overrides.is_empty() {
+            t.insert("overrides".into(), self.overrides.clone().into());
         }
         t.insert(
             "tagsight_version".into(),
@@ -404,6 +416,33 @@ impl Manifest {
                 return Err(required("capture_bytes", "with capture_crc32, the length"))
             }
         };
+        let overrides = match table.get("overrides") {
+            None => Vec::new(),
+            Some(toml::Value::Array(items)) => items
+                .iter()
+                .enumerate()
+                .map(|(i, v)| match v {
+                    toml::Value::String(s) => Ok(s.clone()),
+                    v => Err(err(
+                        Some("overrides"),
+                        format!(
+                            "expected an array of \"KEY=VALUE\" strings; item {} is {}",
+                            i + 1,
+                            v.type_str()
+                        ),
+                    )),
+                })
+                .collect::<Result<_, _>>()?,
+            Some(v) => {
+                return Err(err(
+                    Some("overrides"),
+                    format!(
+                        "expected an array of \"KEY=VALUE\" strings, found {}",
+                        v.type_str()
+                    ),
+                ))
+            }
+        };
         Ok(Self {
             // Both are in 1..=format_version, and format_version fits: checked above against
             // the supported range or below i64::MAX; u32 holds every version worth naming.
@@ -416,6 +455,7 @@ impl Manifest {
             camera: string("camera")?,
             camera_mode: string("camera_mode")?,
             capture,
+            overrides,
             tagsight_version,
             created_utc,
         })
@@ -535,7 +575,7 @@ mod tests {
             let m = Manifest::new(Some("a \"b\".toml".into()), Some(3), t);
             let text = m.to_toml();
             assert!(
-                text.starts_with("format_version = 3\nmin_reader_version = 1\n"),
+                text.starts_with("format_version = 4\nmin_reader_version = 1\n"),
                 "{text}"
             );
             assert_eq!(parse(&text).unwrap(), m, "{text}");
@@ -591,7 +631,7 @@ mod tests {
     fn a_newer_format_is_refused_unless_declared_readable() {
         let newer = GOOD.replace(
             "format_version = 1\nmin_reader_version = 1",
-            "format_version = 4\nmin_reader_version = 4",
+            "format_version = 5\nmin_reader_version = 5",
         );
         let e = parse(&newer).unwrap_err();
         assert!(
@@ -599,16 +639,16 @@ mod tests {
                 e,
                 ReplayError::UnsupportedFormat {
                     key: "min_reader_version",
-                    found: 4,
+                    found: 5,
                     ..
                 }
             ),
             "{e}"
         );
         assert!(e.to_string().contains("needs a newer tagsight"), "{e}");
-        // Version 4 that says version 1 readers can read it: accepted, its new key ignored.
-        let additive = GOOD.replace("format_version = 1", "format_version = 4") + "lens = \"x\"\n";
-        assert_eq!(parse(&additive).unwrap().format_version, 4);
+        // Version 5 that says version 1 readers can read it: accepted, its new key ignored.
+        let additive = GOOD.replace("format_version = 1", "format_version = 5") + "lens = \"x\"\n";
+        assert_eq!(parse(&additive).unwrap().format_version, 5);
     }
 
     #[test]
@@ -661,6 +701,30 @@ mod tests {
             match parse(&text) {
                 Err(ReplayError::Manifest { key: Some(k), .. }) => assert_eq!(k, key, "{text}"),
                 other => panic!("{text}: {other:?}"),
+            }
+        }
+    }
+
+    #[test]
+    fn overrides_round_trip_in_order_and_bad_ones_name_the_key() {
+        let mut m = Manifest::new(Some("conveyor".into()), Some(3), 0);
+        m.overrides = vec![
+            "seed=3".into(),
+            "belt.speed_m_s=0.3".into(),
+            "reflectors = [\"a\"]".into(),
+        ];
+        let text = m.to_toml();
+        assert!(
+            text.contains("overrides = [\"seed=3\", \"belt.speed_m_s=0.3\""),
+            "{text}"
+        );
+        assert_eq!(parse(&text).unwrap(), m, "{text}");
+        // None: the key is not written at all, and a file without it reads as none.
+        assert!(!Manifest::new(None, None, 0).to_toml().contains("overrides"));
+        for bad in ["overrides = \"seed=3\"\n", "overrides = [\"a=1\", 2]\n"] {
+            match parse(&(GOOD.to_owned() + bad)) {
+                Err(ReplayError::Manifest { key: Some(k), .. }) => assert_eq!(k, "overrides"),
+                other => panic!("{bad}: {other:?}"),
             }
         }
     }
