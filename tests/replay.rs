@@ -440,7 +440,10 @@ fn a_newer_manifest_format_is_refused_naming_the_key() {
     let dir = session_dir(&crafted_pcap(false, Some(1), &[]));
     let text = Manifest::new(None, None, 0).to_toml();
     let text = text.replace(
-        "format_version = 3\nmin_reader_version = 1",
+        &format!(
+            "format_version = {}\nmin_reader_version = 1",
+            tagsight::source::replay::manifest::FORMAT_VERSION
+        ),
         "format_version = 9\nmin_reader_version = 9",
     );
     assert!(text.starts_with("format_version = 9\n"), "{text}");
