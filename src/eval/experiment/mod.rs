@@ -24,6 +24,7 @@
 //! recall@10 on the conveyor is 0.99 (`docs/BENCHMARKS.md`), so 50 would mostly add
 //! near-duplicates.
 
+pub mod family;
 pub mod markdown;
 pub mod output;
 pub mod scenes;
