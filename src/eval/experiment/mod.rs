@@ -25,6 +25,7 @@
 //! near-duplicates.
 
 pub mod family;
+pub mod heldout;
 pub mod markdown;
 pub mod output;
 pub mod scenes;
