@@ -16,6 +16,9 @@
 # make experiments  release build, then `tagsight experiment focus` (thesis Fig. 3.18-3.22, 5 seeds
 #             of 30 s): sessions and files under $(TARGET_DIR)/experiments, the tables into
 #             docs/RESULTS.md, the figures into docs/results/
+# make experiment-family  release build, then `tagsight experiment family` (issue 12: randomised
+#             gantries, delta_roi chosen on FAMILY_TRAIN training scenes, reported on FAMILY_HELD_OUT
+#             held-out ones and the named variants) into docs/RESULTS.md
 # make calibrate  regenerate every file in config/calibration/ through the calibration tools
 #             from simulated calibration sessions with an installer's errors
 #             (`tagsight calibrate all --out config/calibration --seed $(CALIBRATE_SEED)`);
@@ -49,7 +52,7 @@ TARGET_DIR ?= $(or $(CARGO_TARGET_DIR),target)
 # The binary install-files copies (install builds it first).
 INSTALL_BIN ?= $(TARGET_DIR)/release/tagsight
 
-.PHONY: deps demo test bench fuzz clean release install install-files uninstall calibrate experiments
+.PHONY: deps demo test bench fuzz clean release install install-files uninstall calibrate experiments experiment-family
 
 deps:
 	@missing=""; \
@@ -169,3 +172,13 @@ experiments: deps
 	mkdir -p $(EXPERIMENTS_OUT)
 	cp $(TARGET_DIR)/release/tagsight $(EXPERIMENTS_OUT)/tagsight
 	$(EXPERIMENTS_OUT)/tagsight experiment focus --config config/demo.toml --out $(EXPERIMENTS_OUT) --doc docs/RESULTS.md
+
+# RF-Focus on randomised gantries (issue 12): delta_roi chosen on training scenes, figures on
+# held-out scenes and the named variants, with bootstrap intervals, into docs/RESULTS.md.
+FAMILY_TRAIN ?= 8
+FAMILY_HELD_OUT ?= 8
+experiment-family: deps
+	$(CARGO) build --release --locked --bin tagsight
+	mkdir -p $(EXPERIMENTS_OUT)-family
+	cp $(TARGET_DIR)/release/tagsight $(EXPERIMENTS_OUT)-family/tagsight
+	$(EXPERIMENTS_OUT)-family/tagsight experiment family --config config/demo.toml --out $(EXPERIMENTS_OUT)-family --train $(FAMILY_TRAIN) --held-out $(FAMILY_HELD_OUT) --doc docs/RESULTS.md

@@ -91,3 +91,65 @@ fn bad_arguments_and_configurations_are_refused_before_any_session_is_made() {
         "no session simulated"
     );
 }
+
+/// `experiment family` refuses the same way, before anything is simulated.
+#[test]
+fn the_family_experiment_refuses_bad_arguments_and_configurations_first() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("fam");
+    let o = out.to_str().unwrap();
+    let demo = Path::new(env!("CARGO_MANIFEST_DIR")).join("config/demo.toml");
+    let demo = demo.to_str().unwrap();
+    let (code, err) = run(&[
+        "experiment",
+        "family",
+        "--out",
+        o,
+        "--duration=0",
+        "--config",
+        demo,
+    ]);
+    assert_eq!(code, Some(1), "{err}");
+    assert!(err.contains("--duration"), "{err}");
+    let (code, err) = run(&[
+        "experiment",
+        "family",
+        "--out",
+        o,
+        "--train",
+        "0",
+        "--config",
+        demo,
+    ]);
+    assert_eq!(code, Some(2), "{err}");
+    assert!(err.contains("--train"), "{err}");
+    let bad = tmp.path().join("bad.toml");
+    std::fs::write(&bad, "[reader]\nfoo = 1\n").unwrap();
+    let (code, err) = run(&[
+        "experiment",
+        "family",
+        "--out",
+        o,
+        "--config",
+        bad.to_str().unwrap(),
+    ]);
+    assert_eq!(code, Some(78), "{err}");
+    let reads_only = tmp.path().join("reads.toml");
+    let text = std::fs::read_to_string(demo).unwrap();
+    std::fs::write(
+        &reads_only,
+        text.split("# RF-Focus over the belt").next().unwrap(),
+    )
+    .unwrap();
+    let (code, err) = run(&[
+        "experiment",
+        "family",
+        "--out",
+        o,
+        "--config",
+        reads_only.to_str().unwrap(),
+    ]);
+    assert_eq!(code, Some(1), "{err}");
+    assert!(err.contains("no focus task"), "{err}");
+    assert!(!out.join("sessions").exists(), "no session simulated");
+}

@@ -171,40 +171,8 @@ pub fn run(a: &AllArgs) -> Result<Value, CliError> {
     })?;
 
     // 3. Antenna positions from tape measurements.
-    let mut tape = install::rng(seed, Stream::Tape);
     let meas_path = out("antenna_measurements.toml");
-    let mut meas = comment_block(&[
-        "Tape-measured distances from four marks on the belt (belt frame, z = 0) to each antenna's casing centre".into(),
-        "(thesis Sec. 3.4.3, Eq. 3.36), the input of `tagsight calibrate antennas`.".into(),
-        EXAMPLE_NOTE.into(),
-        made_by.clone(),
-        "tape session (src/sim/install.rs tape_distances): each".into(),
-        format!("distance is the true one plus a Gaussian error of mean |e| = {:.2} cm (the thesis' manual-measurement", install::TAPE_MEAN_ABS_ERROR_M * 100.0),
-        "error, Sec. 3.5.3 Fig. 3.15: 0.764 cm x 2.54), read to the millimetre; the marks lie in the frame of".into(),
-        "belt_plane.toml (the board as laid: z points down into the belt). near_m is the installer's rough guess".into(),
-        "(about 1.5 m above the belt, z < 0 in this frame) that picks the side of the belt the antenna is on.".into(),
-    ]);
-    meas.push_str("format = \"tagsight-antenna-measurements\"\nversion = 1\nexample = true\nframe = \"belt\"\n");
-    for ant in &scene.reader.antennas {
-        let d = install::tape_distances(
-            &Point3::from(ant.position_m),
-            &install::TAPE_MARKS_M,
-            &placement,
-            &mut tape,
-        );
-        meas.push_str(&format!(
-            "\n[[antenna]]\nport = {}\nnear_m = [0.0, 0.0, -1.5]\nmeasurements = [\n",
-            ant.port
-        ));
-        for (m, d) in install::TAPE_MARKS_M.iter().zip(&d) {
-            meas.push_str(&format!(
-                "  {{ corner = [{:.2}, {:.2}, {:.2}], distance_m = {d:.3} }},\n",
-                m[0], m[1], m[2]
-            ));
-        }
-        meas.push_str("]\n");
-    }
-    std::fs::write(&meas_path, meas).map_err(io_err(&meas_path))?;
+    write_antenna_measurements(&scene, &placement, seed, &made_by, &meas_path)?;
     let ant_summary = super::calibrate_rf::antennas(&AntennasArgs {
         measurements: meas_path.clone(),
         example: true,
@@ -435,4 +403,54 @@ fn offset_error(scene: &Scene, path: &Path) -> Result<Value, CliError> {
         );
     }
     Ok(Value::Object(ports))
+}
+
+/// Writes `path`: the tape distances from the four belt marks to each antenna of `scene`, as
+/// an installer with the tape of [`install::tape_distances`] (seeded by `seed`) would measure
+/// them in the belt frame of the board laid at `placement`, in the input format of
+/// `tagsight calibrate antennas`. `made_by` opens the header's provenance line.
+///
+/// # Errors
+/// [`CliError`] when the file cannot be written.
+pub fn write_antenna_measurements(
+    scene: &Scene,
+    placement: &Isometry3<f64>,
+    seed: u64,
+    made_by: &str,
+    meas_path: &Path,
+) -> Result<(), CliError> {
+    let mut tape = install::rng(seed, Stream::Tape);
+    let mut meas = comment_block(&[
+        "Tape-measured distances from four marks on the belt (belt frame, z = 0) to each antenna's casing centre".into(),
+        "(thesis Sec. 3.4.3, Eq. 3.36), the input of `tagsight calibrate antennas`.".into(),
+        EXAMPLE_NOTE.into(),
+        made_by.to_owned(),
+        "tape session (src/sim/install.rs tape_distances): each".into(),
+        format!("distance is the true one plus a Gaussian error of mean |e| = {:.2} cm (the thesis' manual-measurement", install::TAPE_MEAN_ABS_ERROR_M * 100.0),
+        "error, Sec. 3.5.3 Fig. 3.15: 0.764 cm x 2.54), read to the millimetre; the marks lie in the frame of".into(),
+        "belt_plane.toml (the board as laid: z points down into the belt). near_m is the installer's rough guess".into(),
+        "(about 1.5 m above the belt, z < 0 in this frame) that picks the side of the belt the antenna is on.".into(),
+    ]);
+    meas.push_str("format = \"tagsight-antenna-measurements\"\nversion = 1\nexample = true\nframe = \"belt\"\n");
+    for ant in &scene.reader.antennas {
+        let d = install::tape_distances(
+            &Point3::from(ant.position_m),
+            &install::TAPE_MARKS_M,
+            placement,
+            &mut tape,
+        );
+        meas.push_str(&format!(
+            "\n[[antenna]]\nport = {}\nnear_m = [0.0, 0.0, -1.5]\nmeasurements = [\n",
+            ant.port
+        ));
+        for (m, d) in install::TAPE_MARKS_M.iter().zip(&d) {
+            meas.push_str(&format!(
+                "  {{ corner = [{:.2}, {:.2}, {:.2}], distance_m = {d:.3} }},\n",
+                m[0], m[1], m[2]
+            ));
+        }
+        meas.push_str("]\n");
+    }
+    std::fs::write(meas_path, meas).map_err(io_err(meas_path))?;
+    Ok(())
 }

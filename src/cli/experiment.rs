@@ -46,6 +46,10 @@ pub enum ExperimentKind {
     /// RF-Focus, thesis Sec. 3.5.4: Fig. 3.18 (ROC), 3.19 (error CDF), 3.20 (ROI tags),
     /// 3.21 (N), 3.22 (false-positive tags), every method.
     Focus(FocusExperimentArgs),
+    /// RF-Focus on randomised gantries (issue 12): δ_ROI chosen on training scenes, figures on
+    /// held-out scenes and named variants at that threshold and the shipped one, with
+    /// bootstrap intervals.
+    Family(super::experiment_family::FamilyExperimentArgs),
 }
 
 /// Arguments of `tagsight experiment focus`.
@@ -81,6 +85,7 @@ pub struct FocusExperimentArgs {
 pub fn run(args: &ExperimentArgs) -> Result<(), CliError> {
     match &args.kind {
         ExperimentKind::Focus(a) => run_focus(a),
+        ExperimentKind::Family(a) => super::experiment_family::run(a),
     }
 }
 
@@ -316,7 +321,7 @@ pub fn utc_date(unix_s: u64) -> String {
 
 /// CPU model, core count and OS, from /proc/cpuinfo and /etc/os-release (what is missing is
 /// left out).
-fn machine() -> String {
+pub fn machine() -> String {
     let read = |p: &str| std::fs::read_to_string(p).unwrap_or_default();
     let cpu = read("/proc/cpuinfo")
         .lines()

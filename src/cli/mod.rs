@@ -26,6 +26,7 @@ pub mod decode;
 pub mod emulate;
 pub mod eval;
 pub mod experiment;
+pub mod experiment_family;
 pub mod inventory;
 pub mod output;
 pub mod pattern;

@@ -270,11 +270,17 @@ fn setting_rows(
 /// `doc` with the text between [`BEGIN_MARK`] and [`END_MARK`] replaced by `generated`; a
 /// document without both marks gets them, with `generated`, appended.
 pub fn splice_generated(doc: &str, generated: &str) -> String {
-    let block = format!("{BEGIN_MARK}\n{}\n{END_MARK}", generated.trim_end());
-    match (doc.find(BEGIN_MARK), doc.find(END_MARK)) {
+    splice_between(doc, BEGIN_MARK, END_MARK, generated)
+}
+
+/// `doc` with the text between the lines `begin` and `end` replaced by `generated` (the marks
+/// kept), or with a marked block appended when the marks are absent or out of order.
+pub fn splice_between(doc: &str, begin: &str, end: &str, generated: &str) -> String {
+    let block = format!("{begin}\n{}\n{end}", generated.trim_end());
+    match (doc.find(begin), doc.find(end)) {
         (Some(b), Some(e)) if b < e => {
             let head = doc.get(..b).unwrap_or("");
-            let tail = doc.get(e + END_MARK.len()..).unwrap_or("");
+            let tail = doc.get(e + end.len()..).unwrap_or("");
             format!("{head}{block}{tail}")
         }
         _ => {
