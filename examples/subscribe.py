@@ -20,7 +20,7 @@ import time
 
 import iceoryx2 as iox2
 
-LAYOUT_VERSION = 1
+LAYOUT_VERSION = 2
 EPC_CAPACITY = 62
 MAX_TRAJECTORY_POINTS = 64
 MAX_ANTENNAS = 8
@@ -67,7 +67,7 @@ class ReadPayload(ctypes.Structure):
 
     @staticmethod
     def type_name():
-        return "TagsightReadV1"
+        return "TagsightReadV2"
 
 
 class IdentityPayload(ctypes.Structure):
@@ -82,7 +82,7 @@ class IdentityPayload(ctypes.Structure):
 
     @staticmethod
     def type_name():
-        return "TagsightIdentityV1"
+        return "TagsightIdentityV2"
 
 
 class TrajectoryPoint(ctypes.Structure):
@@ -100,7 +100,7 @@ class TrajectoryPayload(ctypes.Structure):
 
     @staticmethod
     def type_name():
-        return "TagsightTrajectoryV1"
+        return "TagsightTrajectoryV2"
 
 
 class PositionPayload(ctypes.Structure):
@@ -113,7 +113,7 @@ class PositionPayload(ctypes.Structure):
 
     @staticmethod
     def type_name():
-        return "TagsightPositionV1"
+        return "TagsightPositionV2"
 
 
 class OrientationPayload(ctypes.Structure):
@@ -128,7 +128,7 @@ class OrientationPayload(ctypes.Structure):
 
     @staticmethod
     def type_name():
-        return "TagsightOrientationV1"
+        return "TagsightOrientationV2"
 
 
 class TaskHealth(ctypes.Structure):
@@ -136,11 +136,19 @@ class TaskHealth(ctypes.Structure):
         ("task", u16),
         ("kind", u8),
         ("state", u8),
-        ("reserved", u8 * 4),
+        ("self_cal_state", u8),
+        ("reserved", u8),
+        ("self_cal_channels_ready", u16),
         ("samples", u64),
         ("lag_drops", u64),
         ("results", u64),
         ("restarts", u64),
+        ("self_cal_channels", u16),
+        ("reserved2", u8 * 2),
+        ("self_cal_applied", u32),
+        ("self_cal_samples", u64),
+        ("self_cal_residual_rad", f64),
+        ("self_cal_loaded_residual_rad", f64),
     ]
 
 
@@ -164,7 +172,7 @@ class StatusPayload(ctypes.Structure):
 
     @staticmethod
     def type_name():
-        return "TagsightStatusV1"
+        return "TagsightStatusV2"
 
 
 class DecodeError(Exception):
@@ -220,6 +228,7 @@ def orientation_fields(p):
 
 TASK_KINDS = ["unknown", "reads", "focus", "mvo", "orien3d"]
 TASK_STATES = ["starting", "running", "waiting", "restarting", "stopped"]
+SELF_CAL_STATES = ["off", "collecting", "converging", "converged", "drifting", "not_converging"]
 
 
 def status_fields(p):
@@ -235,9 +244,20 @@ def status_fields(p):
             raise DecodeError(f"tasks[{i}].kind is {t.kind}, which this layout does not define")
         if t.state >= len(TASK_STATES):
             raise DecodeError(f"tasks[{i}].state is {t.state}, which this layout does not define")
+        if t.self_cal_state >= len(SELF_CAL_STATES):
+            raise DecodeError(f"tasks[{i}].self_cal_state is {t.self_cal_state}, "
+                              "which this layout does not define")
+        self_cal = None
+        if t.self_cal_state != 0:
+            self_cal = {"state": SELF_CAL_STATES[t.self_cal_state],
+                        "channels_ready": t.self_cal_channels_ready,
+                        "channels": t.self_cal_channels, "samples": t.self_cal_samples,
+                        "residual_rad": t.self_cal_residual_rad,
+                        "loaded_residual_rad": t.self_cal_loaded_residual_rad,
+                        "applied": t.self_cal_applied}
         tasks.append({"task": t.task, "kind": TASK_KINDS[t.kind], "state": TASK_STATES[t.state],
                       "samples": t.samples, "lag_drops": t.lag_drops, "results": t.results,
-                      "restarts": t.restarts})
+                      "restarts": t.restarts, "self_calibration": self_cal})
     flag = lambda bit: bool(p.flags & (1 << bit))  # noqa: E731
     return {
         "uptime_ns": p.uptime_ns,

@@ -164,6 +164,30 @@ pub struct TaskHealth {
     pub results: u64,
     /// Times the task was restarted.
     pub restarts: u64,
+    /// A focus task's self-calibration from traffic; `None` when it is off (or the task is
+    /// not a focus task).
+    pub self_calibration: Option<SelfCalibrationHealth>,
+}
+
+/// A focus task's self-calibration (`fusion::focus::calibration::self_calibration`), as the
+/// status service reports it.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Default)]
+pub struct SelfCalibrationHealth {
+    /// Where it stands.
+    pub state: crate::fusion::focus::calibration::self_calibration::SelfCalState,
+    /// (antenna, channel) offsets estimated with a consensus.
+    pub channels_ready: u16,
+    /// (antenna, channel) offsets expected (the loaded table's, and any seen).
+    pub channels: u16,
+    /// Matched samples in the estimation windows.
+    pub samples: u64,
+    /// The estimate's robust residual over those samples, rad (0 before any channel is
+    /// ready).
+    pub residual_rms_rad: f64,
+    /// The calibration in use, over the same samples, rad.
+    pub loaded_residual_rms_rad: f64,
+    /// Estimates that replaced the calibration in use since the task started.
+    pub applied: u32,
 }
 
 /// The daemon's status (the `status` service), published about once a second.

@@ -117,10 +117,12 @@ pub async fn serve(cfg: Config, config_path: &Path, input: Input) -> Result<RunS
 
     let (publish, publisher) = PublisherThread::spawn(publish_settings(&cfg))
         .map_err(|e| CliError::Daemon(format!("starting the publisher: {e}")))?;
-    let tasks = app::task_specs(&cfg, |_| {
+    let built = app::build_tasks(&cfg, |_| {
         Box::new(PublishSink::new(publish.clone(), lossless))
     })
     .map_err(setup)?;
+    let focus_counters = built.focus;
+    let tasks = built.specs;
     let graph = Graph::start(GraphSpec {
         delivery: if lossless {
             Delivery::Lossless
@@ -215,6 +217,7 @@ pub async fn serve(cfg: Config, config_path: &Path, input: Input) -> Result<RunS
                 let now = now_ns(&*clock);
                 let (mut s, next) = status(&counters, graph.tasks(), started, &snap, now, cfg.reader.antennas.len());
                 snap = next;
+                app::add_self_calibration(&mut s, &focus_counters);
                 if let Some(c) = &camera {
                     let n = c.counts();
                     s.camera_up = n.delivered > camera_delivered;

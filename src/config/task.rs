@@ -225,6 +225,27 @@ pub struct FocusParams {
     /// `max_tags`: most tags tracked at once; beyond it the longest-unseen is dropped
     /// (counted), 1..=100000 (default 1024).
     pub max_tags: u32,
+    /// `self_calibration`: estimate the hardware phase offsets (and refine the antenna
+    /// positions) online from matched traffic (ours; `fusion::focus::calibration::
+    /// self_calibration`), and use the estimate once it converges and fits the traffic better
+    /// than the loaded calibration (default false).
+    pub self_calibration: bool,
+    /// `self_calibration_min_score`: a decision's Γ̄ (Eq. 3.41) at least this offers its
+    /// trajectory to the self-calibration, 0..=1 (default 0.8: below δ_ROI, so a wrong start,
+    /// which lowers every score, still finds matches; the offset-free consensus test refuses
+    /// the wrong ones).
+    pub self_calibration_min_score: f64,
+    /// `self_calibration_interval_s`: stream time between two re-estimates, seconds, 1..=3600
+    /// (default 10).
+    pub self_calibration_interval_s: f64,
+    /// `self_calibration_antennas`: refine the antenna positions too (only along the
+    /// directions the traffic determines), default true.
+    pub self_calibration_antennas: bool,
+    /// `self_calibration_file`: where an accepted estimate is written (atomically, as a phase
+    /// offset table, with a header saying how it was made), relative to the config file; its
+    /// directory must exist. Absent: not written.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub self_calibration_file: Option<PathBuf>,
 }
 
 impl Default for FocusParams {
@@ -243,6 +264,11 @@ impl Default for FocusParams {
             same_channel: true,
             forget_after_s: 2.0,
             max_tags: 1024,
+            self_calibration: false,
+            self_calibration_min_score: 0.6,
+            self_calibration_interval_s: 10.0,
+            self_calibration_antennas: true,
+            self_calibration_file: None,
         }
     }
 }
@@ -794,6 +820,8 @@ fn validate_spec(
                 1,
                 100_000,
             );
+            let mut p = p;
+            validate_self_calibration(&mut p, &pkey, cx, c);
             TaskSpec::Focus {
                 params: p,
                 calibration: FocusCalibration {
@@ -826,6 +854,55 @@ fn validate_spec(
             }
         }
     }
+}
+
+/// The `self_calibration*` keys of a focus task; the file is resolved against the config's
+/// directory.
+fn validate_self_calibration(p: &mut FocusParams, pkey: &str, cx: &Context<'_>, c: &mut Check) {
+    c.range_f64(
+        &format!("{pkey}.self_calibration_min_score"),
+        p.self_calibration_min_score,
+        0.0,
+        1.0,
+        "",
+    );
+    c.range_f64(
+        &format!("{pkey}.self_calibration_interval_s"),
+        p.self_calibration_interval_s,
+        1.0,
+        3600.0,
+        " s",
+    );
+    let Some(file) = p.self_calibration_file.take() else {
+        return;
+    };
+    let key = format!("{pkey}.self_calibration_file");
+    if !p.self_calibration {
+        c.push(
+            key,
+            "is set but self_calibration = false: set self_calibration = true or remove it",
+        );
+        return;
+    }
+    let path = cx.base_dir.join(&file);
+    let dir_ok = path
+        .parent()
+        .map(|d| d.as_os_str().is_empty() || d.is_dir())
+        .unwrap_or(false);
+    if file.as_os_str().is_empty() || path.file_name().is_none() {
+        c.push(key, "must name a file");
+    } else if !dir_ok {
+        c.push(
+            key,
+            format!("{}: its directory does not exist", path.display()),
+        );
+    } else if path.exists() && !path.is_file() {
+        c.push(
+            key,
+            format!("{}: exists and is not a regular file", path.display()),
+        );
+    }
+    p.self_calibration_file = Some(path);
 }
 
 fn validate_mvo(p: &MvoParams, pkey: &str, c: &mut Check) {

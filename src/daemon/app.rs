@@ -183,6 +183,23 @@ pub fn check_tasks(cfg: &Config) -> Result<Vec<std::path::PathBuf>, AppError> {
     build_tasks(cfg, |_| Box::new(DiscardSink)).map(|t| t.example_files)
 }
 
+/// Puts each focus task's self-calibration (from its shared counters) into its entry of
+/// `status` (the status loop's counters know nothing of it).
+pub fn add_self_calibration(
+    status: &mut crate::results::Status,
+    focus: &[(TaskId, SharedFocusCounters)],
+) {
+    for (id, shared) in focus {
+        let Ok(c) = shared.lock() else { continue };
+        let Some(cal) = c.self_calibration else {
+            continue;
+        };
+        for h in status.tasks.iter_mut().filter(|h| h.task == *id) {
+            h.self_calibration = Some(cal);
+        }
+    }
+}
+
 /// A sink that keeps nothing: the tasks [`check_tasks`] builds never run.
 struct DiscardSink;
 

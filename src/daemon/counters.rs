@@ -63,6 +63,7 @@ impl TaskCounters {
             lag_drops: self.lag_drops.load(Ordering::Relaxed),
             results: self.results.load(Ordering::Relaxed),
             restarts: self.restarts.load(Ordering::Relaxed),
+            self_calibration: None,
         }
     }
 }

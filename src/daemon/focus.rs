@@ -13,19 +13,24 @@
 //! starts. Nothing here publishes a NaN: the tracker never yields one, and boxes and world
 //! points are checked before they are handed on.
 
-use std::collections::BTreeMap;
-use std::path::PathBuf;
+use std::collections::{BTreeMap, HashMap};
+use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex};
 
 use crate::config::{FocusCalibration, FocusParams, Task as TaskConfig, TaskSpec};
+use crate::fusion::focus::calibration::self_calibration::{
+    PhaseSample, SelfCalError, SelfCalParams, SelfCalReport, SelfCalState, SelfCalibration,
+};
 use crate::fusion::focus::calibration::{AntennaFile, AntennaFileError};
-use crate::fusion::focus::observation::{AntennaPair, Proposal, TagObservation};
+use crate::fusion::focus::observation::{Antenna, AntennaPair, Proposal, TagObservation};
 use crate::fusion::focus::offsets::{OffsetTableError, PhaseOffsetTable};
 use crate::fusion::focus::tracker::{
     Decision, FocusCounters, FocusError, FocusParams as TrackerParams, FocusSetup, FocusTracker,
 };
 use crate::model::{Epc, TagRead, Timestamp};
-use crate::results::{Identity, PixelBox, TaskId, TaskResult, Trajectory, TrajectoryPoint};
+use crate::results::{
+    Identity, PixelBox, SelfCalibrationHealth, TaskId, TaskResult, Trajectory, TrajectoryPoint,
+};
 use crate::sync::SyncedSample;
 use crate::vision::calibrate::{BeltCalibration, CalibrationError, CameraCalibration};
 use crate::vision::foreground::{Foreground, ForegroundParams};
@@ -83,6 +88,9 @@ pub enum FocusTaskError {
     /// The vision side refuses its parameters.
     #[error("vision: {0}")]
     Vision(#[from] VisionError),
+    /// The self-calibration refuses its parameters or the antennas.
+    #[error("{0}")]
+    SelfCalibration(#[from] SelfCalError),
 }
 
 /// Everything a `focus` task is built from, loaded and checked once at start.
@@ -187,7 +195,7 @@ pub fn tracker_params(p: &FocusParams) -> TrackerParams {
 }
 
 /// Frames and proposals skipped, cumulative (beside the tracker's own [`FocusCounters`]).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, serde::Serialize)]
 pub struct FocusTaskCounters {
     /// Samples received.
     pub samples: u64,
@@ -201,6 +209,8 @@ pub struct FocusTaskCounters {
     pub proposals: u64,
     /// The tracker's counters.
     pub tracker: FocusCounters,
+    /// The self-calibration's state, `None` when it is off.
+    pub self_calibration: Option<SelfCalibrationHealth>,
 }
 
 /// A shared view of a focus task's counters (for status, evaluation and tests).
@@ -226,8 +236,192 @@ pub struct FocusTask {
     tracker: FocusTracker,
     counters: FocusTaskCounters,
     shared: SharedFocusCounters,
+    self_cal: Option<SelfCalRunner>,
+    /// The counts of trackers replaced by the self-calibration.
+    tracker_before: FocusCounters,
     // Scratch, reused per frame.
     by_epc: BTreeMap<Epc, Vec<TagRead>>,
+}
+
+/// The self-calibration beside the tracker: decisions in, a better calibration out now and
+/// then (the math is [`SelfCalibration`]'s).
+struct SelfCalRunner {
+    cal: SelfCalibration,
+    min_score: f64,
+    interval_ns: i64,
+    file: Option<PathBuf>,
+    next_update: Option<Timestamp>,
+    /// Per EPC, the newest trajectory step already given to the self-calibration.
+    last_used: HashMap<Epc, Timestamp>,
+    health: SelfCalibrationHealth,
+    scratch: Vec<PhaseSample>,
+}
+
+impl SelfCalRunner {
+    fn new(params: &FocusParams, antennas: &AntennaPair) -> Result<Option<Self>, SelfCalError> {
+        if !params.self_calibration {
+            return Ok(None);
+        }
+        let cal = SelfCalibration::new(
+            SelfCalParams {
+                refine_antennas: params.self_calibration_antennas,
+                ..SelfCalParams::default()
+            },
+            &[
+                (antennas.first.port, antennas.first.position),
+                (antennas.second.port, antennas.second.position),
+            ],
+        )?;
+        Ok(Some(Self {
+            cal,
+            min_score: params.self_calibration_min_score,
+            interval_ns: (params.self_calibration_interval_s * 1e9) as i64,
+            file: params.self_calibration_file.clone(),
+            next_update: None,
+            last_used: HashMap::new(),
+            health: SelfCalibrationHealth {
+                state: SelfCalState::Collecting,
+                ..SelfCalibrationHealth::default()
+            },
+            scratch: Vec::new(),
+        }))
+    }
+
+    /// Offers a decision's trajectory: when its score is at least `min_score`, its steps with
+    /// a proposal become samples (both antennas, the proposal's world point); the whole
+    /// trajectory is tested, the steps not given before are added.
+    fn offer(&mut self, d: &Decision, pair: &AntennaPair, max_tags: usize) {
+        if d.score < self.min_score {
+            return;
+        }
+        let since = self.last_used.get(&d.epc).copied().unwrap_or(i64::MIN);
+        self.scratch.clear();
+        let mut first_new = None;
+        for step in &d.trajectory {
+            let Some(p) = step.proposal else { continue };
+            if step.t > since && first_new.is_none() {
+                first_new = Some(self.scratch.len());
+            }
+            for (a, s) in [pair.first, pair.second].iter().zip(step.sample.antennas) {
+                self.scratch.push(PhaseSample {
+                    antenna: a.port,
+                    channel: s.channel,
+                    frequency_hz: s.frequency_hz,
+                    phase_rad: s.phase_rad,
+                    tag_m: p.world,
+                });
+            }
+        }
+        let Some(first_new) = first_new else { return };
+        if self.cal.add_trajectory(&self.scratch, first_new) {
+            if let Some(t) = d.trajectory.iter().map(|s| s.t).max() {
+                if self.last_used.len() > 4 * max_tags.max(1) {
+                    self.last_used.clear();
+                }
+                self.last_used.insert(d.epc, t);
+            }
+        }
+    }
+
+    /// Re-estimates when the interval has passed (stream time `t`); returns the report.
+    fn maybe_update(
+        &mut self,
+        t: Timestamp,
+        offsets: &PhaseOffsetTable,
+        pair: &AntennaPair,
+    ) -> Option<SelfCalReport> {
+        let next = *self
+            .next_update
+            .get_or_insert(t.saturating_add(self.interval_ns));
+        if t < next {
+            return None;
+        }
+        self.next_update = Some(t.saturating_add(self.interval_ns));
+        let loaded: BTreeMap<u16, nalgebra::Point3<f64>> = [pair.first, pair.second]
+            .iter()
+            .map(|a| (a.port, a.position))
+            .collect();
+        let before = self.health.state;
+        let r = self.cal.update(offsets, &loaded);
+        let (used, refused) = self.cal.trajectories();
+        self.health = SelfCalibrationHealth {
+            state: r.state,
+            channels_ready: u16::try_from(r.channels_ready).unwrap_or(u16::MAX),
+            channels: u16::try_from(r.channels).unwrap_or(u16::MAX),
+            samples: r.samples as u64,
+            residual_rms_rad: r.residual_rms_rad,
+            loaded_residual_rms_rad: r.loaded_residual_rms_rad,
+            applied: self.health.applied,
+        };
+        if r.state != before {
+            let msg = "self-calibration state changed";
+            match r.state {
+                SelfCalState::Drifting | SelfCalState::NotConverging => tracing::warn!(
+                    state = r.state.name(),
+                    max_change_rad = r.max_change_rad,
+                    residual_rad = r.residual_rms_rad,
+                    channels_ready = r.channels_ready,
+                    channels = r.channels,
+                    "{msg}: the calibration in use is kept"
+                ),
+                _ => tracing::info!(
+                    state = r.state.name(),
+                    residual_rad = r.residual_rms_rad,
+                    loaded_residual_rad = r.loaded_residual_rms_rad,
+                    channels_ready = r.channels_ready,
+                    channels = r.channels,
+                    trajectories_used = used,
+                    trajectories_refused = refused,
+                    "{msg}"
+                ),
+            }
+        }
+        Some(r)
+    }
+}
+
+/// The file header of a self-calibrated offset table: how it was made.
+fn self_calibration_header(
+    task: &str,
+    t: Timestamp,
+    r: &SelfCalReport,
+    antennas: &[(u16, nalgebra::Point3<f64>)],
+) -> String {
+    let mut h = format!(
+        "# Hardware phase offsets (thesis Eq. 3.34-3.35, mod pi) estimated by tagsight's\n\
+         # self-calibration from conveyor traffic (ours: src/fusion/focus/calibration/\n\
+         # self_calibration.rs), task `{task}`, at stream time {t} ns since the Unix epoch,\n\
+         # from {} matched samples on {} of {} (antenna, channel); robust residual {:.4} rad\n\
+         # (the calibration it replaced: {:.4} rad).\n\
+         # Antenna positions the offsets were estimated with (the antenna file's frame, m):\n",
+        r.samples, r.channels_ready, r.channels, r.residual_rms_rad, r.loaded_residual_rms_rad
+    );
+    for (port, p) in antennas {
+        h.push_str(&format!(
+            "#   port {port}: [{:.4}, {:.4}, {:.4}]\n",
+            p.x, p.y, p.z
+        ));
+    }
+    h
+}
+
+/// Writes `text` to `path` atomically: a temporary file in the same directory, synced, then
+/// renamed over it.
+fn write_atomically(path: &Path, text: &str) -> std::io::Result<()> {
+    use std::io::Write;
+    let dir = path.parent().filter(|d| !d.as_os_str().is_empty());
+    let name = path
+        .file_name()
+        .ok_or_else(|| std::io::Error::other("no file name"))?;
+    let tmp = dir
+        .unwrap_or(Path::new("."))
+        .join(format!(".{}.tmp", name.to_string_lossy()));
+    {
+        let mut f = std::fs::File::create(&tmp)?;
+        f.write_all(text.as_bytes())?;
+        f.sync_all()?;
+    }
+    std::fs::rename(&tmp, path)
 }
 
 impl std::fmt::Debug for FocusTask {
@@ -261,8 +455,11 @@ impl FocusTask {
             offsets: setup.offsets.clone(),
             method: params.method,
         })?;
+        let self_cal = SelfCalRunner::new(&params, &setup.antennas)?;
         Ok(Self {
             id,
+            self_cal,
+            tracker_before: FocusCounters::default(),
             foreground: Foreground::new(ForegroundParams::default())?,
             proposer: Proposer::new(proposal_params(&params))?,
             tracker,
@@ -364,8 +561,78 @@ impl FocusTask {
     /// `inputs` into the [`FocusTracker`] (Eq. 3.6, 3.38–3.41), an [`Identity`] and a
     /// [`Trajectory`] into `out` for every decision.
     pub fn decide(&mut self, t: Timestamp, inputs: &FrameInputs, out: &mut Vec<TaskResult>) {
+        let max_tags = self.tracker.params().max_tags;
         for d in self.tracker.push_frame(t, &inputs.proposals, &inputs.tags) {
             self.publish(&d, out);
+            if let Some(sc) = &mut self.self_cal {
+                sc.offer(&d, &self.setup.antennas, max_tags);
+            }
+        }
+        self.self_calibrate(t);
+    }
+
+    /// The self-calibration's turn (when on and its interval has passed): a converged
+    /// estimate that fits the traffic better than the calibration in use replaces it (a new
+    /// tracker: its tracks restart) and is written to `self_calibration_file`.
+    fn self_calibrate(&mut self, t: Timestamp) {
+        let Some(sc) = &mut self.self_cal else { return };
+        let Some(report) = sc.maybe_update(t, &self.setup.offsets, &self.setup.antennas) else {
+            return;
+        };
+        self.counters.self_calibration = Some(sc.health);
+        let Some((table, positions)) = report.candidate.clone() else {
+            return;
+        };
+        let mut pair = self.setup.antennas;
+        for a in [&mut pair.first, &mut pair.second] {
+            if let Some((_, p)) = positions.iter().find(|(port, _)| *port == a.port) {
+                *a = Antenna {
+                    port: a.port,
+                    position: *p,
+                };
+            }
+        }
+        let tracker = match FocusTracker::new(FocusSetup {
+            params: *self.tracker.params(),
+            antennas: pair,
+            offsets: table.clone(),
+            method: self.params.method,
+        }) {
+            Ok(t) => t,
+            Err(e) => {
+                tracing::warn!(error = %e, "self-calibration estimate refused by the tracker; the calibration in use is kept");
+                return;
+            }
+        };
+        // The old tracker's counters carry on in the status.
+        let old_counters = self.tracker.counters();
+        self.tracker = tracker;
+        self.tracker_before = self.tracker_before.plus(&old_counters);
+        self.setup.offsets = table;
+        self.setup.antennas = pair;
+        sc.health.applied += 1;
+        self.counters.self_calibration = Some(sc.health);
+        tracing::info!(
+            residual_rad = report.residual_rms_rad,
+            replaced_residual_rad = report.loaded_residual_rms_rad,
+            port_1 = ?pair.first.position,
+            port_2 = ?pair.second.position,
+            "self-calibration: the new estimate is in use"
+        );
+        if let Some(path) = &sc.file {
+            let header = self_calibration_header(&self.config.name, t, &report, &positions);
+            let written = self
+                .setup
+                .offsets
+                .to_toml_string()
+                .map_err(|e| std::io::Error::other(e.to_string()))
+                .and_then(|body| write_atomically(path, &format!("{header}{body}")));
+            match written {
+                Ok(()) => tracing::info!(file = %path.display(), "self-calibration written"),
+                Err(e) => {
+                    tracing::warn!(file = %path.display(), error = %e, "self-calibration could not be written; it is in use but not saved")
+                }
+            }
         }
     }
 
@@ -421,7 +688,7 @@ impl Task for FocusTask {
         if let Some(inputs) = self.frame_inputs(sample) {
             self.decide(sample.utc_ns, &inputs, out);
         }
-        self.counters.tracker = self.tracker.counters();
+        self.counters.tracker = self.tracker_before.plus(&self.tracker.counters());
         if let Ok(mut s) = self.shared.lock() {
             *s = self.counters;
         }
@@ -454,6 +721,18 @@ impl Task for FocusTask {
         }
         if calibration != old_cal {
             return Err("calibration files take effect at the next start".into());
+        }
+        let self_cal_keys = |p: &FocusParams| {
+            (
+                p.self_calibration,
+                p.self_calibration_min_score,
+                p.self_calibration_interval_s,
+                p.self_calibration_antennas,
+                p.self_calibration_file.clone(),
+            )
+        };
+        if self_cal_keys(params) != self_cal_keys(&self.params) {
+            return Err("self_calibration keys take effect at the next start".into());
         }
         if params.method != self.params.method
             || params.samples_n != self.params.samples_n
@@ -585,6 +864,136 @@ mod tests {
         assert_eq!(c.frames_without_image, 1);
         assert_eq!(c.vision_errors + c.tracker.frames, 2, "{c:?}");
         assert!(c.vision_errors >= 1, "{c:?}");
+    }
+
+    /// The actor's self-calibration wiring on hand-made frames (no vision): boxes crossing
+    /// under the two antennas on two lanes, the reader hopping every 2 s over 16 channels,
+    /// the loaded offsets wrong by up to π/2 per channel: within simulated minutes the task
+    /// puts a converged estimate in use, writes it atomically with its header, and reports
+    /// it in its counters (what `status` publishes).
+    #[test]
+    fn a_wrong_offset_start_self_calibrates_from_traffic() {
+        use crate::fusion::focus::observation::AntennaPhase;
+        use crate::fusion::focus::phase::{round_trip_phase, wrap_half_pi};
+        use crate::fusion::focus::OffsetEntry;
+        use nalgebra::Point3;
+        use std::f64::consts::{PI, TAU};
+
+        let cfg = demo();
+        let (t, cal) = focus_of(&cfg);
+        let dir = tempfile::tempdir().unwrap();
+        let out = dir.path().join("phase_offsets.self.toml");
+        let mut task_cfg = t.clone();
+        if let TaskSpec::Focus { params, .. } = &mut task_cfg.spec {
+            params.self_calibration = true;
+            params.self_calibration_file = Some(out.clone());
+            params.self_calibration_antennas = false;
+            params.roi_m = None;
+        }
+        let mut files = FocusSetupFiles::load(cal, &t.antennas).unwrap();
+        files.antennas.first.position = Point3::new(-0.175, 0.0, -1.8);
+        files.antennas.second.position = Point3::new(0.175, 0.0, -1.8);
+        let freq = |ch: u16| 920.625e6 + 250e3 * f64::from(ch - 1);
+        let truth = |port: u16, ch: u16| {
+            let (tau, c) = if port == 1 {
+                (51e-9, 0.7)
+            } else {
+                (49e-9, 2.3)
+            };
+            (TAU * freq(ch) * tau + c).rem_euclid(PI)
+        };
+        let mut wrong = PhaseOffsetTable::new();
+        for port in [1u16, 2] {
+            for ch in 1..=16u16 {
+                // Deterministic errors spread over (−π/2, π/2).
+                let e = ((f64::from(ch) * 0.37 + f64::from(port)) % 1.0 - 0.5) * PI * 0.98;
+                wrong
+                    .insert(OffsetEntry {
+                        antenna: port,
+                        channel: ch,
+                        frequency_hz: freq(ch),
+                        offset_rad: truth(port, ch) + e,
+                    })
+                    .unwrap();
+            }
+        }
+        files.offsets = wrong.clone();
+        let shared = SharedFocusCounters::default();
+        let mut task = FocusTask::new(t.id, task_cfg, files, shared.clone()).unwrap();
+        let pair = task.setup.antennas;
+        let (dt, speed) = (33_333_333i64, 0.18);
+        let mut results = Vec::new();
+        let t0 = 1_700_000_000_000_000_000i64;
+        for frame in 0..(30 * 150) {
+            let t = t0 + frame * dt;
+            let ts = frame as f64 / 30.0;
+            let ch = ((frame / 60) % 16) as u16 + 1; // 2 s per channel
+            let mut proposals = Vec::new();
+            let mut tags = Vec::new();
+            // A box every 1.5 s on alternating lanes, visible over x in [-0.5, 0.5].
+            for b in 0..120i64 {
+                let x = -0.5 + speed * (ts - 1.5 * b as f64);
+                if !(-0.5..=0.5).contains(&x) {
+                    continue;
+                }
+                let y = if b % 2 == 0 { -0.12 } else { 0.12 };
+                let world = Point3::new(x, y, -0.1);
+                proposals.push(Proposal {
+                    bbox: PixelBox {
+                        x: 100.0,
+                        y: 100.0,
+                        w: 40.0,
+                        h: 20.0,
+                    },
+                    world,
+                });
+                let epc = Epc::from_hex(&format!("E28011700000020A{:08X}", b + 1)).unwrap();
+                let read = |a: &Antenna| {
+                    let phase =
+                        round_trip_phase(freq(ch), (world - a.position).norm()) + truth(a.port, ch);
+                    AntennaPhase {
+                        antenna: a.port,
+                        channel: ch,
+                        frequency_hz: freq(ch),
+                        phase_report_rad: (-phase).rem_euclid(TAU),
+                        rssi_dbm: Some(-50.0),
+                    }
+                };
+                tags.push(TagObservation {
+                    epc,
+                    first: Some(read(&pair.first)),
+                    second: Some(read(&pair.second)),
+                });
+            }
+            task.decide(t, &FrameInputs { proposals, tags }, &mut results);
+            task.counters.tracker = task.tracker.counters();
+            if task
+                .counters
+                .self_calibration
+                .is_some_and(|c| c.applied > 0)
+            {
+                break;
+            }
+        }
+        let health = task
+            .counters
+            .self_calibration
+            .expect("self-calibration ran");
+        assert!(health.applied >= 1, "{health:?}");
+        assert_eq!(health.state, SelfCalState::Converged);
+        assert!(health.residual_rms_rad < health.loaded_residual_rms_rad);
+        // The table in use, and the one written, are the truth to 0.05 rad.
+        let written = std::fs::read_to_string(&out).unwrap();
+        assert!(written.starts_with("# Hardware phase offsets"), "{written}");
+        assert!(written.contains("self-calibration from conveyor traffic"));
+        let table = PhaseOffsetTable::from_toml_str(&written).unwrap();
+        assert_eq!(table, task.setup.offsets);
+        for e in table.entries() {
+            let err = wrap_half_pi(e.offset_rad - truth(e.antenna, e.channel)).abs();
+            assert!(err < 0.05, "{e:?}: {err}");
+        }
+        assert!(!dir.path().join(".phase_offsets.self.toml.tmp").exists());
+        assert!(!results.is_empty());
     }
 
     #[test]

@@ -20,16 +20,17 @@
 use iceoryx2::prelude::ZeroCopySend;
 use serde_json::{json, Map, Value};
 
+use crate::fusion::focus::calibration::self_calibration::SelfCalState;
 use crate::model::{Epc, TagRead, Timestamp};
 use crate::results::{
-    Identity, Orientation, PixelBox, Position, Status, SyncedRead, TaskHealth, TaskId, TaskResult,
-    TaskState, Trajectory, TrajectoryPoint,
+    Identity, Orientation, PixelBox, Position, SelfCalibrationHealth, Status, SyncedRead,
+    TaskHealth, TaskId, TaskResult, TaskState, Trajectory, TrajectoryPoint,
 };
 
 /// Version of every payload layout in this file. Bumped on any change of a payload's bytes;
-/// the iceoryx2 type names carry it too (`...V1`), so a subscriber built for another layout
+/// the iceoryx2 type names carry it too (`...V2`), so a subscriber built for another layout
 /// cannot even open the service.
-pub const LAYOUT_VERSION: u16 = 1;
+pub const LAYOUT_VERSION: u16 = 2;
 
 /// Longest EPC a payload carries: 62 bytes = 496 bits, the Gen2 maximum (as `llrp::Epc`).
 pub const EPC_CAPACITY: usize = llrp::tagread::MAX_EPC_BYTES;
@@ -119,7 +120,7 @@ impl PayloadKind {
 
 /// The first 24 bytes of every payload.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, ZeroCopySend)]
-#[type_name("TagsightHeaderV1")]
+#[type_name("TagsightHeaderV2")]
 #[repr(C)]
 pub struct Header {
     /// [`LAYOUT_VERSION`].
@@ -139,7 +140,7 @@ pub struct Header {
 
 /// An EPC: its length and its bytes, zero-filled after `len`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ZeroCopySend)]
-#[type_name("TagsightEpcV1")]
+#[type_name("TagsightEpcV2")]
 #[repr(C)]
 pub struct EpcBytes {
     /// Bytes used, 0..=62.
@@ -162,7 +163,7 @@ impl Default for EpcBytes {
 
 /// An image box, pixels.
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
-#[type_name("TagsightBoxV1")]
+#[type_name("TagsightBoxV2")]
 #[repr(C)]
 pub struct BoxPayload {
     /// Left edge.
@@ -201,7 +202,7 @@ pub mod read_present {
 
 /// Service `reads`: one synced tag read (the pass-through task).
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
-#[type_name("TagsightReadV1")]
+#[type_name("TagsightReadV2")]
 #[repr(C)]
 pub struct ReadPayload {
     /// `utc_ns`: the read on the host timeline.
@@ -232,7 +233,7 @@ pub struct ReadPayload {
 
 /// Service `identities`: which EPC a camera object carries (RF-Focus, Eq. 3.41).
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
-#[type_name("TagsightIdentityV1")]
+#[type_name("TagsightIdentityV2")]
 #[repr(C)]
 pub struct IdentityPayload {
     /// `utc_ns`: the frame the decision refers to.
@@ -251,7 +252,7 @@ pub struct IdentityPayload {
 
 /// One point of [`TrajectoryPayload`].
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
-#[type_name("TagsightTrajectoryPointV1")]
+#[type_name("TagsightTrajectoryPointV2")]
 #[repr(C)]
 pub struct TrajectoryPointPayload {
     /// The frame's time, ns since the epoch, UTC.
@@ -264,7 +265,7 @@ pub struct TrajectoryPointPayload {
 
 /// Service `trajectories`: the track of one tagged object (RF-Focus, Eq. 3.40).
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("TagsightTrajectoryV1")]
+#[type_name("TagsightTrajectoryV2")]
 #[repr(C)]
 pub struct TrajectoryPayload {
     /// `utc_ns`: the newest point.
@@ -293,7 +294,7 @@ impl Default for TrajectoryPayload {
 
 /// Service `positions`: where a stationary tag is (RF-MVO, Sec. 4.5).
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
-#[type_name("TagsightPositionV1")]
+#[type_name("TagsightPositionV2")]
 #[repr(C)]
 pub struct PositionPayload {
     /// `utc_ns`: when the estimate was made.
@@ -308,7 +309,7 @@ pub struct PositionPayload {
 
 /// Service `orientations`: which way a two-tag array faces (RF-Orien3D, Eq. 5.30).
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
-#[type_name("TagsightOrientationV1")]
+#[type_name("TagsightOrientationV2")]
 #[repr(C)]
 pub struct OrientationPayload {
     /// `utc_ns`: when the estimate was made.
@@ -409,8 +410,8 @@ pub fn task_state_name(s: TaskState) -> &'static str {
 }
 
 /// One task's health in [`StatusPayload`].
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, ZeroCopySend)]
-#[type_name("TagsightTaskHealthV1")]
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[type_name("TagsightTaskHealthV2")]
 #[repr(C)]
 pub struct TaskHealthPayload {
     /// The task's id.
@@ -419,8 +420,14 @@ pub struct TaskHealthPayload {
     pub kind: u8,
     /// [`TaskState`]: 0 starting, 1 running, 2 waiting, 3 restarting, 4 stopped.
     pub state: u8,
+    /// A focus task's self-calibration state ([`SelfCalState::code`]): 0 off (every other
+    /// `self_cal_*` field zero), 1 collecting, 2 converging, 3 converged, 4 drifting, 5 not
+    /// converging.
+    pub self_cal_state: u8,
     /// Zero.
-    pub reserved: [u8; 4],
+    pub reserved: u8,
+    /// (antenna, channel) offsets estimated with a consensus.
+    pub self_cal_channels_ready: u16,
     /// Samples received.
     pub samples: u64,
     /// Samples dropped because the task lagged.
@@ -429,6 +436,18 @@ pub struct TaskHealthPayload {
     pub results: u64,
     /// Restarts.
     pub restarts: u64,
+    /// (antenna, channel) offsets expected.
+    pub self_cal_channels: u16,
+    /// Zero.
+    pub reserved2: [u8; 2],
+    /// Self-calibrated estimates put in use since the task started.
+    pub self_cal_applied: u32,
+    /// Matched samples in the self-calibration's windows.
+    pub self_cal_samples: u64,
+    /// The self-calibration's robust residual, rad.
+    pub self_cal_residual_rad: f64,
+    /// The calibration in use, over the same samples, rad.
+    pub self_cal_loaded_residual_rad: f64,
 }
 
 /// `flags` bits of [`StatusPayload`].
@@ -451,7 +470,7 @@ pub mod status_flags {
 
 /// Service `status`: the daemon's health, about once a second.
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("TagsightStatusV1")]
+#[type_name("TagsightStatusV2")]
 #[repr(C)]
 pub struct StatusPayload {
     /// `task` is [`NO_TASK`]; `utc_ns`: when the status was taken.
@@ -518,8 +537,8 @@ const _: () = {
     assert!(s::<TrajectoryPayload>() == 24 + 64 + 4 + 4 + 48 * MAX_TRAJECTORY_POINTS);
     assert!(s::<PositionPayload>() == 24 + 64 + 24 + 8);
     assert!(s::<OrientationPayload>() == 24 + 64 + 64 + 3 * 8);
-    assert!(s::<TaskHealthPayload>() == 2 + 1 + 1 + 4 + 4 * 8);
-    assert!(s::<StatusPayload>() == 24 + 3 * 8 + 8 * MAX_ANTENNAS + 4 * 8 + 3 + 5 + 40 * MAX_TASKS);
+    assert!(s::<TaskHealthPayload>() == 2 + 1 + 1 + 1 + 1 + 2 + 4 * 8 + 2 + 2 + 4 + 3 * 8);
+    assert!(s::<StatusPayload>() == 24 + 3 * 8 + 8 * MAX_ANTENNAS + 4 * 8 + 3 + 5 + 72 * MAX_TASKS);
     assert!(core::mem::align_of::<StatusPayload>() == 8);
     assert!(EPC_CAPACITY <= u8::MAX as usize);
     assert!(MAX_TASKS <= u8::MAX as usize);
@@ -856,15 +875,29 @@ pub fn from_status(s: &Status, sequence: u64) -> Result<StatusPayload, EncodeErr
         *d = finite(*v, || format!("reads_per_s[{i}]"))?;
     }
     for (d, t) in out.tasks.iter_mut().zip(&s.tasks) {
+        let cal = t.self_calibration.filter(|c| c.state != SelfCalState::Off);
+        let c = cal.unwrap_or_default();
         *d = TaskHealthPayload {
             task: t.task,
             kind: TaskKind::from_name(&t.kind) as u8,
             state: task_state_number(t.state),
-            reserved: [0; 4],
+            self_cal_state: c.state.code(),
+            reserved: 0,
+            self_cal_channels_ready: c.channels_ready,
             samples: t.samples,
             lag_drops: t.lag_drops,
             results: t.results,
             restarts: t.restarts,
+            self_cal_channels: c.channels,
+            reserved2: [0; 2],
+            self_cal_applied: c.applied,
+            self_cal_samples: c.samples,
+            self_cal_residual_rad: finite(c.residual_rms_rad, || {
+                format!("tasks[{}].self_cal_residual_rad", t.task)
+            })?,
+            self_cal_loaded_residual_rad: finite(c.loaded_residual_rms_rad, || {
+                format!("tasks[{}].self_cal_loaded_residual_rad", t.task)
+            })?,
         };
     }
     Ok(out)
@@ -1151,6 +1184,28 @@ pub fn decode_status(
             field: format!("tasks[{i}].state"),
             value: u64::from(t.state),
         })?;
+        let cal_state =
+            SelfCalState::from_code(t.self_cal_state).ok_or_else(|| DecodeError::Undefined {
+                field: format!("tasks[{i}].self_cal_state"),
+                value: u64::from(t.self_cal_state),
+            })?;
+        let self_calibration = if cal_state == SelfCalState::Off {
+            None
+        } else {
+            Some(SelfCalibrationHealth {
+                state: cal_state,
+                channels_ready: t.self_cal_channels_ready,
+                channels: t.self_cal_channels,
+                samples: t.self_cal_samples,
+                residual_rms_rad: check_finite(t.self_cal_residual_rad, || {
+                    format!("tasks[{i}].self_cal_residual_rad")
+                })?,
+                loaded_residual_rms_rad: check_finite(t.self_cal_loaded_residual_rad, || {
+                    format!("tasks[{i}].self_cal_loaded_residual_rad")
+                })?,
+                applied: t.self_cal_applied,
+            })
+        };
         health.push(TaskHealth {
             task: t.task,
             kind: kind.name().to_owned(),
@@ -1159,6 +1214,7 @@ pub fn decode_status(
             lag_drops: t.lag_drops,
             results: t.results,
             restarts: t.restarts,
+            self_calibration,
         });
     }
     let flag = |bit: u8| p.flags & bit != 0;
@@ -1313,6 +1369,15 @@ pub fn status_json(p: &StatusPayload) -> Result<Value, DecodeError> {
                 "lag_drops": t.lag_drops,
                 "results": t.results,
                 "restarts": t.restarts,
+                "self_calibration": t.self_calibration.map(|c| json!({
+                    "state": c.state.name(),
+                    "channels_ready": c.channels_ready,
+                    "channels": c.channels,
+                    "samples": c.samples,
+                    "residual_rad": c.residual_rms_rad,
+                    "loaded_residual_rad": c.loaded_residual_rms_rad,
+                    "applied": c.applied,
+                })),
             })
         })
         .collect();
@@ -1387,6 +1452,15 @@ mod tests {
                     lag_drops: i as u64,
                     results: 50,
                     restarts: 0,
+                    self_calibration: (i % 4 == 1).then_some(SelfCalibrationHealth {
+                        state: SelfCalState::Converging,
+                        channels_ready: 30,
+                        channels: 32,
+                        samples: 4000 + i as u64,
+                        residual_rms_rad: 0.21,
+                        loaded_residual_rms_rad: 0.43,
+                        applied: 1,
+                    }),
                 })
                 .collect(),
         }
@@ -1395,7 +1469,7 @@ mod tests {
     #[test]
     fn header_carries_version_kind_task_sequence_time() {
         let p = encode_read(&full_read(), 77).unwrap();
-        assert_eq!(p.header.layout_version, 1);
+        assert_eq!(p.header.layout_version, 2);
         assert_eq!(p.header.kind, 1);
         assert_eq!(p.header.task, 3);
         assert_eq!(p.header.sequence, 77);
@@ -1630,12 +1704,12 @@ mod tests {
     #[test]
     fn wrong_version_kind_or_enum_is_a_decode_error() {
         let mut p = encode_read(&full_read(), 0).unwrap();
-        p.header.layout_version = 2;
+        p.header.layout_version = 1;
         assert_eq!(
             decode_read(&p).unwrap_err(),
-            DecodeError::LayoutVersion { found: 2 }
+            DecodeError::LayoutVersion { found: 1 }
         );
-        p.header.layout_version = 1;
+        p.header.layout_version = LAYOUT_VERSION;
         p.header.kind = PayloadKind::Status as u16;
         assert!(matches!(
             decode_read(&p).unwrap_err(),
@@ -1654,6 +1728,12 @@ mod tests {
             decode_status(&s).unwrap_err().to_string(),
             "tasks[0].state is 9, which this layout does not define"
         );
+        let mut c = from_status(&status(1, 2), 0).unwrap();
+        c.tasks[1].self_cal_state = 9;
+        assert!(decode_status(&c)
+            .unwrap_err()
+            .to_string()
+            .contains("tasks[1].self_cal_state"));
         let mut i = encode_identity(
             &Identity {
                 task: 0,
@@ -1717,7 +1797,7 @@ mod tests {
                 k.type_name()
             );
         }
-        assert_eq!(PayloadKind::Read.type_name(), "TagsightReadV1");
+        assert_eq!(PayloadKind::Read.type_name(), "TagsightReadV2");
         assert_eq!(PayloadKind::from_service("nope"), None);
     }
 }
@@ -1808,15 +1888,23 @@ mod doc_tests {
                     task: "u16",
                     kind: "u8",
                     state: "u8",
-                    reserved: "u8[4]",
+                    self_cal_state: "u8",
+                    reserved: "u8",
+                    self_cal_channels_ready: "u16",
                     samples: "u64",
                     lag_drops: "u64",
                     results: "u64",
                     restarts: "u64",
+                    self_cal_channels: "u16",
+                    reserved2: "u8[2]",
+                    self_cal_applied: "u32",
+                    self_cal_samples: "u64",
+                    self_cal_residual_rad: "f64",
+                    self_cal_loaded_residual_rad: "f64",
                 }
             ),
             layout!(
-                "TagsightReadV1",
+                "TagsightReadV2",
                 ReadPayload {
                     header: "Header",
                     epc: "Epc",
@@ -1833,7 +1921,7 @@ mod doc_tests {
                 }
             ),
             layout!(
-                "TagsightIdentityV1",
+                "TagsightIdentityV2",
                 IdentityPayload {
                     header: "Header",
                     epc: "Epc",
@@ -1844,7 +1932,7 @@ mod doc_tests {
                 }
             ),
             layout!(
-                "TagsightTrajectoryV1",
+                "TagsightTrajectoryV2",
                 TrajectoryPayload {
                     header: "Header",
                     epc: "Epc",
@@ -1854,7 +1942,7 @@ mod doc_tests {
                 }
             ),
             layout!(
-                "TagsightPositionV1",
+                "TagsightPositionV2",
                 PositionPayload {
                     header: "Header",
                     epc: "Epc",
@@ -1863,7 +1951,7 @@ mod doc_tests {
                 }
             ),
             layout!(
-                "TagsightOrientationV1",
+                "TagsightOrientationV2",
                 OrientationPayload {
                     header: "Header",
                     epc_a: "Epc",
@@ -1874,7 +1962,7 @@ mod doc_tests {
                 }
             ),
             layout!(
-                "TagsightStatusV1",
+                "TagsightStatusV2",
                 StatusPayload {
                     header: "Header",
                     uptime_ns: "i64",

@@ -207,6 +207,32 @@ pub struct FocusCounters {
     pub decisions: u64,
 }
 
+impl FocusCounters {
+    /// Field by field, `self + other`: the counts of two trackers one after the other (the
+    /// focus task replaces its tracker when the self-calibration installs a calibration).
+    pub fn plus(&self, other: &Self) -> Self {
+        Self {
+            frames: self.frames + other.frames,
+            frames_without_proposals: self.frames_without_proposals
+                + other.frames_without_proposals,
+            proposals_rejected: self.proposals_rejected + other.proposals_rejected,
+            observations: self.observations + other.observations,
+            one_antenna_only: self.one_antenna_only + other.one_antenna_only,
+            wrong_antenna: self.wrong_antenna + other.wrong_antenna,
+            channel_mismatch: self.channel_mismatch + other.channel_mismatch,
+            invalid_value: self.invalid_value + other.invalid_value,
+            missing_offset: self.missing_offset + other.missing_offset,
+            missing_rssi: self.missing_rssi + other.missing_rssi,
+            duplicate_observations: self.duplicate_observations + other.duplicate_observations,
+            out_of_order: self.out_of_order + other.out_of_order,
+            tracks_expired: self.tracks_expired + other.tracks_expired,
+            tracks_evicted: self.tracks_evicted + other.tracks_evicted,
+            infeasible_centres: self.infeasible_centres + other.infeasible_centres,
+            decisions: self.decisions + other.decisions,
+        }
+    }
+}
+
 /// One point of a tag's trajectory (Eq. 3.40).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct TrajectoryStep {
@@ -216,6 +242,9 @@ pub struct TrajectoryStep {
     pub proposal: Option<Proposal>,
     /// Its score Γ(P^ℓ) (0 when none).
     pub score: f64,
+    /// The tag's RF half at this frame (both antennas' cleaned reads): what the
+    /// self-calibration pairs with the proposal's position.
+    pub sample: DualSample,
 }
 
 /// The decision about one tag after a new sample of it (Sec. 3.4.5).
@@ -602,6 +631,7 @@ impl FocusTracker {
                         t: s.t,
                         proposal: j.and_then(|j| s.proposals.get(j).copied()),
                         score: j.and_then(|j| s.scores.get(j).copied()).unwrap_or(0.0),
+                        sample: s.sample,
                     }
                 })
                 .collect();
@@ -636,6 +666,7 @@ impl FocusTracker {
                 t: s.t,
                 proposal: s.centre.and_then(|c| s.proposals.get(c.index).copied()),
                 score: s.centre.map_or(0.0, |c| c.centre_score),
+                sample: s.sample,
             })
             .collect();
         Some(Decision {

@@ -3,7 +3,8 @@
 //! ([`known_distance`], Eq. 3.34–3.35) or by the thesis' reflector method, which first measures
 //! the tag-to-antenna distances from how a moved reflector changes RSSI and phase
 //! ([`reflector`], Eq. 3.16–3.33, then Eq. 3.34); and the antenna positions in the camera frame
-//! from tape-measured distances ([`antenna_position`], Eq. 3.36).
+//! from tape-measured distances ([`antenna_position`], Eq. 3.36); both again online from
+//! conveyor traffic ([`self_calibration`], ours).
 
 pub mod antenna_file;
 pub mod antenna_position;
@@ -13,6 +14,7 @@ pub mod known_placements;
 pub mod measurements;
 pub mod reflector;
 pub mod reflector_plan;
+pub mod self_calibration;
 
 pub use antenna_file::{AntennaEntry, AntennaFile, AntennaFileError};
 pub use antenna_position::{locate_antenna, AntennaFit, LocateError};
