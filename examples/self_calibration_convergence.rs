@@ -280,13 +280,11 @@ fn main() -> Res<()> {
             }
         })
     };
-    let started = std::time::Instant::now();
     let collected = replay_results(&traffic, &cfg)?;
     stop.store(true, Ordering::Relaxed);
     let _ = watcher.join();
     println!(
-        "traffic replay: {:.0} s wall; final self-calibration: {:?}",
-        started.elapsed().as_secs_f64(),
+        "traffic replay done; final self-calibration: {:?}",
         collected
             .focus
             .first()

@@ -178,6 +178,7 @@ fn status() -> Status {
                 lag_drops: 1,
                 results: 999,
                 restarts: 0,
+                self_calibration: None,
             },
             TaskHealth {
                 task: 1,
@@ -187,6 +188,7 @@ fn status() -> Status {
                 lag_drops: 0,
                 results: 2,
                 restarts: 5,
+                self_calibration: None,
             },
         ],
     }

@@ -526,6 +526,13 @@ struct Window {
     samples: VecDeque<(f64, Point3<f64>)>,
 }
 
+/// A calibration the self-calibration offers: the offset table and the antenna positions
+/// (port, position) it was estimated with.
+pub type Candidate = (PhaseOffsetTable, Vec<(u16, Point3<f64>)>);
+
+/// One antenna's samples as owned data: per channel, its carrier and `(phase, position)`.
+type OwnedChannels = Vec<(f64, Vec<(f64, Point3<f64>)>)>;
+
 /// What one [`SelfCalibration::update`] found.
 #[derive(Debug, Clone, PartialEq)]
 pub struct SelfCalReport {
@@ -551,7 +558,7 @@ pub struct SelfCalReport {
     pub antennas: Vec<(u16, Refinement)>,
     /// Offered when [`SelfCalState::Converged`] and better than the loaded calibration by
     /// `min_improvement_rad`: the table and the antenna positions to use.
-    pub candidate: Option<(PhaseOffsetTable, Vec<(u16, Point3<f64>)>)>,
+    pub candidate: Option<Candidate>,
 }
 
 /// The accumulator and its state (module doc).
@@ -723,7 +730,7 @@ impl SelfCalibration {
         if p.refine_antennas {
             let ports: Vec<u16> = self.antennas.keys().copied().collect();
             for port in ports {
-                let slices: Vec<(f64, Vec<(f64, Point3<f64>)>)> = self
+                let slices: OwnedChannels = self
                     .windows
                     .iter()
                     .filter(|((a, _), _)| *a == port)
