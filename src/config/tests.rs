@@ -1008,3 +1008,29 @@ fn the_shipped_calibration_is_within_an_installers_error_of_the_conveyor_scene()
     assert!(table.example());
     assert_eq!(table.len(), 32);
 }
+
+#[test]
+fn self_calibration_keys_are_checked() {
+    problem_at(
+        &with_focus("self_calibration = true\nself_calibration_min_score = 1.5\n"),
+        "tasks[1].params.self_calibration_min_score",
+        "0..=1",
+    );
+    problem_at(
+        &with_focus("self_calibration = true\nself_calibration_interval_s = 0.1\n"),
+        "tasks[1].params.self_calibration_interval_s",
+        "1..=3600 s",
+    );
+    problem_at(
+        &with_focus("self_calibration_file = \"self.toml\"\n"),
+        "tasks[1].params.self_calibration_file",
+        "self_calibration = false",
+    );
+    problem_at(
+        &with_focus(
+            "self_calibration = true\nself_calibration_file = \"/nonexistent-dir-xyz/self.toml\"\n",
+        ),
+        "tasks[1].params.self_calibration_file",
+        "does not exist",
+    );
+}

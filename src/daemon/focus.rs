@@ -353,6 +353,19 @@ impl SelfCalRunner {
             loaded_residual_rms_rad: r.loaded_residual_rms_rad,
             applied: self.health.applied,
         };
+        tracing::debug!(
+            state = r.state.name(),
+            channels_ready = r.channels_ready,
+            channels = r.channels,
+            samples = r.samples,
+            residual_rad = r.residual_rms_rad,
+            loaded_residual_rad = r.loaded_residual_rms_rad,
+            max_change_rad = r.max_change_rad,
+            trajectories_used = used,
+            trajectories_refused = refused,
+            antennas = ?r.antennas,
+            "self-calibration update"
+        );
         if r.state != before {
             let msg = "self-calibration state changed";
             match r.state {
@@ -456,6 +469,7 @@ impl FocusTask {
             method: params.method,
         })?;
         let self_cal = SelfCalRunner::new(&params, &setup.antennas)?;
+        let self_cal_health = self_cal.as_ref().map(|s| s.health);
         Ok(Self {
             id,
             self_cal,
@@ -466,7 +480,10 @@ impl FocusTask {
             params,
             config,
             setup,
-            counters: FocusTaskCounters::default(),
+            counters: FocusTaskCounters {
+                self_calibration: self_cal_health,
+                ..FocusTaskCounters::default()
+            },
             shared,
             by_epc: BTreeMap::new(),
         })
