@@ -27,6 +27,7 @@ pub mod channel;
 pub mod field;
 pub mod install;
 pub mod jpeg;
+pub mod poses;
 pub mod render;
 pub mod rf_world;
 pub mod scene;

@@ -2,8 +2,8 @@
 //! produced it. The RF side is genuine LLRP: the simulated field ([`super::field::SimField`])
 //! feeds the real emulator, the real client connects over loopback, and the capture holds that
 //! TCP conversation stamped in virtual time. The camera side renders each frame
-//! ([`super::render`]) into an MJPG AVI with `frames.csv`. Then `truth.json` and
-//! `manifest.toml`.
+//! ([`super::render`]) into an MJPG AVI with `frames.csv`. Then `truth.json`, for a scene with
+//! a cart its known path `poses.csv` ([`super::poses`]), and `manifest.toml`.
 //!
 //! Everything runs on virtual time: the driver sets the reader clock to each frame instant,
 //! ticks the emulator, collects every read due, and moves on, as fast as the machine allows.
@@ -233,6 +233,10 @@ pub async fn simulate(scene: Scene, label: &str, out: &Path) -> Result<SimSummar
     truth
         .write(out.join("truth.json"))
         .map_err(|e| SimError::Video(e.to_string()))?;
+    if let Some(csv) = super::poses::cart_poses_csv(&scene) {
+        let ppath = out.join(crate::source::replay::poses::POSES_CSV);
+        std::fs::write(&ppath, csv).map_err(io(&ppath))?;
+    }
     // Created at the scene's own start instant: same scene and seed, same bytes.
     let mut manifest = Manifest::new(Some(label.to_owned()), Some(scene.seed), scene.start_utc_ns);
     manifest.bind_capture(&pcap_path).map_err(io(&pcap_path))?;

@@ -47,6 +47,7 @@ pub mod lines;
 pub mod locate;
 pub mod optimize;
 pub mod phase;
+pub mod pose;
 pub mod scale;
 pub mod settings;
 pub mod spectrum;

@@ -35,6 +35,7 @@ pub mod frames_csv;
 pub mod manifest;
 pub mod merge;
 pub mod pace;
+pub mod poses;
 pub mod rfid;
 pub mod stream;
 pub mod video;
