@@ -466,12 +466,16 @@ fn run_rate(rate: f64, window: Duration, sched: Scheduling) {
 
     let clock: Arc<dyn llrp::clock::Clock> = Arc::new(SystemClock);
     let handed_over = Arc::new(Mutex::new(Vec::with_capacity(1 << 18)));
-    let tasks = app::task_specs(&cfg, |_| {
-        Box::new(StampingSink {
-            inner: PublishSink::new(publish.clone(), false),
-            stamps: Arc::clone(&handed_over),
-        })
-    })
+    let tasks = app::task_specs(
+        &cfg,
+        |_| {
+            Box::new(StampingSink {
+                inner: PublishSink::new(publish.clone(), false),
+                stamps: Arc::clone(&handed_over),
+            })
+        },
+        None,
+    )
     .expect("tasks");
     let graph = Graph::start(GraphSpec {
         delivery: Delivery::Live,

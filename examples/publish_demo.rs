@@ -83,6 +83,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 epc,
                 position_m: [0.5, 0.25, x],
                 hdop: 1.2,
+                scale: 1.0,
+                array_index: i as u32,
+                arrays: 1,
+                family: tagsight::results::PositionFamily::Determined,
             }),
             TaskResult::Orientation(Orientation {
                 task: 3,

@@ -109,11 +109,16 @@ class PositionPayload(ctypes.Structure):
         ("epc", Epc),
         ("position_m", f64 * 3),
         ("hdop", f64),
+        ("scale", f64),
+        ("array_index", u32),
+        ("arrays", u32),
+        ("family", u8),
+        ("reserved", u8 * 7),
     ]
 
     @staticmethod
     def type_name():
-        return "TagsightPositionV1"
+        return "TagsightPositionV2"
 
 
 class OrientationPayload(ctypes.Structure):
@@ -209,7 +214,11 @@ def trajectory_fields(p):
 
 
 def position_fields(p):
-    return {"epc": epc_hex(p.epc, "epc"), "position_m": list(p.position_m), "hdop": p.hdop}
+    if p.family > 2:
+        raise DecodeError(f"family is {p.family}, which this layout does not define")
+    return {"epc": epc_hex(p.epc, "epc"), "position_m": list(p.position_m), "hdop": p.hdop,
+            "scale": p.scale, "array_index": p.array_index, "arrays": p.arrays,
+            "family": ("determined", "mirror", "circle")[p.family]}
 
 
 def orientation_fields(p):

@@ -7,8 +7,8 @@ use std::process::ExitCode;
 use anyhow::Context;
 use clap::{Parser, Subcommand};
 use tagsight::cli::{
-    calibrate, check_config, decode, emulate, eval, experiment, inventory, pattern, record, replay,
-    run as daemon, simulate, subscribe,
+    calibrate, check_config, decode, emulate, eval, experiment, import, inventory, locate, pattern,
+    record, replay, run as daemon, simulate, subscribe,
 };
 use tracing_subscriber::EnvFilter;
 
@@ -58,6 +58,12 @@ enum Command {
     /// Compute a dipole's or a tag pair's radiation patterns and mutual terms with NEC2
     /// (nec2c) and write them as a pattern file (JSON); print a summary as JSON.
     Pattern(pattern::PatternArgs),
+    /// Locate stationary tags in 3-D (RF-MVO) over a session with a known path (poses.csv):
+    /// DIR/positions.json.
+    Locate(locate::LocateArgs),
+    /// Import a reads log (`import reads-csv READS.csv [--poses POSES.csv] --out SESSION`) as a
+    /// session directory whose reader.pcap is a genuine LLRP conversation.
+    Import(import::ImportArgs),
 }
 
 impl Command {
@@ -67,6 +73,7 @@ impl Command {
             Command::Run(a) => Some(&a.config),
             Command::Replay(a) => a.config.as_deref(),
             Command::Eval(a) => Some(&a.config),
+            Command::Locate(a) => a.config.as_deref(),
             _ => None,
         }
     }
@@ -111,6 +118,8 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Eval(args) => eval::run(&args)?,
         Command::Experiment(args) => experiment::run(&args)?,
         Command::Pattern(args) => pattern::run(&args)?,
+        Command::Locate(args) => locate::run(&args)?,
+        Command::Import(args) => import::run(&args)?,
     }
     Ok(())
 }

@@ -93,6 +93,39 @@ pub struct Position {
     pub position_m: [f64; 3],
     /// Horizontal dilution of precision of the estimate (Sec. 4.5).
     pub hdop: f64,
+    /// γ*: metres per unit of the camera path (Eq. 4.2); 1 for a known metric path.
+    pub scale: f64,
+    /// The reference array index (k − 1, Sec. 4.3.1) of the group the estimate is made in.
+    pub array_index: u32,
+    /// Array groups with an estimate behind it.
+    pub arrays: u32,
+    /// Whether the antenna positions determine the point, or leave a family of equally good
+    /// ones of which this is the member in front of the antennas.
+    pub family: PositionFamily,
+}
+
+/// How far the antenna positions determine a [`Position`] (`fusion::mvo::Geometry`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum PositionFamily {
+    /// One point fits best.
+    #[default]
+    Determined,
+    /// The positions lie in a plane: the point and its mirror image fit equally.
+    Mirror,
+    /// The positions lie on a line: a circle around it fits equally.
+    Circle,
+}
+
+impl PositionFamily {
+    /// The name in JSON (`determined`, `mirror`, `circle`).
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Determined => "determined",
+            Self::Mirror => "mirror",
+            Self::Circle => "circle",
+        }
+    }
 }
 
 /// Which way an object carrying a two-tag array faces (RF-Orien3D, thesis ch. 5).

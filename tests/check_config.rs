@@ -174,8 +174,10 @@ fn with_task(task: &str) -> (tempfile::TempDir, PathBuf) {
     (dir, path)
 }
 
-/// A task kind this build cannot run: `check-config` refuses it as `run` does, both exit 78
-/// (a unit's `ExecStartPre` must not pass what `Restart=on-failure` would then loop on).
+/// A task kind this build cannot run live: `check-config` refuses it as `run` does, both exit
+/// 78 (a unit's `ExecStartPre` must not pass what `Restart=on-failure` would then loop on).
+/// An `mvo` task runs only over a session with a known path (`poses.csv`) until visual
+/// odometry exists.
 #[test]
 fn a_task_kind_run_refuses_fails_check_config_and_run_with_78() {
     for kind in ["mvo", "orien3d"] {
@@ -183,14 +185,15 @@ fn a_task_kind_run_refuses_fails_check_config_and_run_with_78() {
             "mvo" => "\n[[tasks]]\nkind = \"mvo\"\n[tasks.calibration]\ncamera = \"calibration/camera.toml\"\nantennas = \"calibration/antennas.toml\"\n",
             _ => "\n[[tasks]]\nkind = \"orien3d\"\nparams = { arrays = [[\"E2801170000000000000000C\", \"E2801170000000000000000D\"]] }\n",
         };
+        let expected = match kind {
+            "mvo" => "an mvo task needs the antennas' path".to_owned(),
+            _ => format!("`{kind}` task is not implemented"),
+        };
         let (_dir, path) = with_task(task);
         let out = check(&[path.as_os_str()]);
         let stderr = text(&out.stderr);
         assert_eq!(out.status.code(), Some(78), "{kind}: {stderr}");
-        assert!(
-            stderr.contains(&format!("`{kind}` task is not implemented")),
-            "{stderr}"
-        );
+        assert!(stderr.contains(&expected), "{stderr}");
         assert!(stderr.contains("tagsight.toml"), "{stderr}");
         let run = Command::new(BIN)
             .args(["run", "--config"])
@@ -199,10 +202,7 @@ fn a_task_kind_run_refuses_fails_check_config_and_run_with_78() {
             .unwrap();
         let stderr = text(&run.stderr);
         assert_eq!(run.status.code(), Some(78), "{kind}: {stderr}");
-        assert!(
-            stderr.contains(&format!("`{kind}` task is not implemented")),
-            "{stderr}"
-        );
+        assert!(stderr.contains(&expected), "{stderr}");
     }
 }
 

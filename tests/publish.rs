@@ -140,6 +140,10 @@ fn position() -> Position {
         epc: Epc::EMPTY,
         position_m: [0.1, -0.2, 1.75],
         hdop: 1.5,
+        scale: 1.0,
+        array_index: 12,
+        arrays: 40,
+        family: tagsight::results::PositionFamily::Mirror,
     }
 }
 
@@ -234,6 +238,8 @@ fn expected(r: &TaskResult, sequence: u64) -> Value {
         TaskResult::Position(p) => json!({
             "service": "positions", "layout_version": 1, "sequence": sequence, "task": p.task,
             "utc_ns": p.utc_ns, "epc": hex(&p.epc), "position_m": p.position_m, "hdop": p.hdop,
+            "scale": p.scale, "array_index": p.array_index, "arrays": p.arrays,
+            "family": p.family.name(),
         }),
         TaskResult::Orientation(o) => json!({
             "service": "orientations", "layout_version": 1, "sequence": sequence,

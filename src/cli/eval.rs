@@ -12,6 +12,11 @@
 //!
 //! Writes `DIR/report.json`, `DIR/roc.png`, `DIR/error_cdf.png`; prints a one-line JSON summary
 //! on stdout. A configuration error exits 78, like every command.
+//!
+//! An `mvo` task (`--task` naming one, or a configuration with no focus task, such as
+//! `config/cart.toml`) is scored instead by RF-MVO's measures ([`crate::eval::mvo`]): each
+//! tag's final position against the truth, `report.json` with `mean_error_m`,
+//! `median_error_m`, `per_axis_error_m`, `scale_error`, `latency_ms_per_array` and `tags`.
 
 use std::io::Write;
 use std::path::PathBuf;
@@ -89,6 +94,9 @@ struct Summary<'a> {
 /// such focus task, the session has no truth, the replay fails or a file cannot be written.
 pub fn run(args: &EvalArgs) -> Result<(), CliError> {
     let mut cfg = Config::load(&args.config)?;
+    if is_mvo_eval(&cfg, args.task.as_deref()) {
+        return run_mvo(args, cfg);
+    }
     let index = pick_task(&cfg, args.task.as_deref())
         .map_err(|why| CliError::Eval(format!("{}: {why}", args.config.display())))?;
     // Only the evaluated task runs; it keeps its id (the id its results carry).
@@ -199,4 +207,68 @@ fn pick_task(cfg: &Config, name: Option<&str>) -> Result<usize, String> {
             .position(|t| t.kind() == TaskKind::Focus)
             .ok_or_else(|| "no focus task to evaluate".to_owned()),
     }
+}
+
+/// Whether `eval` scores an `mvo` task: `--task` names one, or the configuration has no focus
+/// task and an mvo task.
+fn is_mvo_eval(cfg: &Config, name: Option<&str>) -> bool {
+    match name {
+        Some(n) => cfg
+            .tasks
+            .iter()
+            .any(|t| t.name == n && t.kind() == TaskKind::Mvo),
+        None => {
+            !cfg.tasks.iter().any(|t| t.kind() == TaskKind::Focus)
+                && cfg.tasks.iter().any(|t| t.kind() == TaskKind::Mvo)
+        }
+    }
+}
+
+/// `eval` of an `mvo` task (RF-MVO, thesis Sec. 4.7): the task over the session by replay
+/// ([`super::locate::locate`]), each tag's final position against the truth
+/// ([`crate::eval::mvo::evaluate_positions`]); DIR/report.json, one JSON line on stdout.
+fn run_mvo(args: &EvalArgs, cfg: Config) -> Result<(), CliError> {
+    let cfg = super::locate::only_mvo_task(cfg, args.task.as_deref())?;
+    let task = cfg.tasks[0].clone();
+    let truth = read_truth(&args.session).map_err(|e| CliError::Eval(e.to_string()))?;
+    if truth.tags.is_empty() {
+        return Err(CliError::Eval(format!(
+            "{}: the truth has no tags to score positions against",
+            args.session.display()
+        )));
+    }
+    let (positions, counters) = super::locate::locate(&args.session, &cfg, &args.config)?;
+    let latency = (counters.arrays_located > 0)
+        .then(|| counters.locate_ns as f64 / 1e6 / counters.arrays_located as f64);
+    // The pose source is the session's metric poses.csv: γ = 1.
+    let mut report = crate::eval::mvo::evaluate_positions(&truth, &positions, 1.0, latency);
+    report.config = serde_json::json!({
+        "file": args.config.display().to_string(),
+        "task": task.to_file(),
+    });
+    report.run = serde_json::json!({
+        "session": args.session.display().to_string(),
+        "pose_source": "poses.csv",
+        "counters": counters,
+    });
+    std::fs::create_dir_all(&args.out).map_err(CliError::Output)?;
+    let path = args.out.join("report.json");
+    let text = serde_json::to_string_pretty(&report)
+        .map_err(|e| CliError::Eval(format!("report: {e}")))?;
+    std::fs::write(&path, text + "\n").map_err(CliError::Output)?;
+    let line = serde_json::json!({
+        "task": task.name,
+        "mean_error_m": report.mean_error_m,
+        "median_error_m": report.median_error_m,
+        "per_axis_error_m": report.per_axis_error_m,
+        "scale_error": report.scale_error,
+        "latency_ms_per_array": report.latency_ms_per_array,
+        "tags": report.tags.len(),
+        "missed": report.missed,
+        "family_estimates": report.family_estimates,
+        "report": path.display().to_string(),
+    });
+    let mut stdout = std::io::stdout().lock();
+    writeln!(stdout, "{line}").map_err(CliError::Output)?;
+    Ok(())
 }

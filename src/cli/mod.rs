@@ -13,6 +13,8 @@
 //!   [`calibrate_rf`]: antenna positions and hardware phase offsets.
 //! - [`eval`]: a focus task run over a simulated session, scored against its truth.
 //! - [`experiment`]: the thesis' RF-Focus experiments (Fig. 3.18-3.22) on simulated sessions.
+//! - [`import`]: a reads log (CSV) turned into a session directory with a genuine LLRP capture.
+//! - [`locate`]: an `mvo` task over a session by replay, each tag's position to positions.json.
 //! - [`pattern`]: a dipole's or a tag pair's radiation patterns and mutual terms from NEC2,
 //!   written as a pattern file.
 //!
@@ -26,7 +28,9 @@ pub mod decode;
 pub mod emulate;
 pub mod eval;
 pub mod experiment;
+pub mod import;
 pub mod inventory;
+pub mod locate;
 pub mod output;
 pub mod pattern;
 pub mod record;
@@ -171,6 +175,9 @@ pub enum CliError {
     /// `tagsight eval` could not evaluate (the message names the task, session or file).
     #[error("eval: {0}")]
     Eval(String),
+    /// `tagsight import`: a bad input file (every bad row named) or an unusable output.
+    #[error("import: {0}")]
+    Import(String),
     /// `tagsight experiment` failed (the message names the session or file).
     #[error("experiment: {0}")]
     Experiment(String),

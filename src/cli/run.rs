@@ -109,7 +109,12 @@ pub async fn serve(cfg: Config, config_path: &Path, input: Input) -> Result<RunS
         file: config_path.to_owned(),
         source,
     };
-    let example_files = app::check_tasks(&cfg).map_err(setup)?;
+    let session_dir = match &input {
+        Input::Replay { session, .. } => Some(session.dir().to_path_buf()),
+        Input::Live => None,
+    };
+    let example_files =
+        app::check_tasks_for_session(&cfg, session_dir.as_deref()).map_err(setup)?;
     let mut shutdown = Shutdown::new().map_err(CliError::Signal)?;
     let mut hangup = hangup().map_err(CliError::Signal)?;
     let clock: Arc<dyn llrp::clock::Clock> = Arc::new(llrp::clock::SystemClock);
@@ -117,9 +122,11 @@ pub async fn serve(cfg: Config, config_path: &Path, input: Input) -> Result<RunS
 
     let (publish, publisher) = PublisherThread::spawn(publish_settings(&cfg))
         .map_err(|e| CliError::Daemon(format!("starting the publisher: {e}")))?;
-    let tasks = app::task_specs(&cfg, |_| {
-        Box::new(PublishSink::new(publish.clone(), lossless))
-    })
+    let tasks = app::task_specs(
+        &cfg,
+        |_| Box::new(PublishSink::new(publish.clone(), lossless)),
+        session_dir.as_deref(),
+    )
     .map_err(setup)?;
     let graph = Graph::start(GraphSpec {
         delivery: if lossless {

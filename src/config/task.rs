@@ -82,10 +82,10 @@ impl TaskKind {
                 ),
             ],
             TaskKind::Mvo => &[
-                ("camera", true, CAMERA),
+                ("camera", false, CAMERA),
                 (
                     "antennas",
-                    true,
+                    false,
                     "antenna displacements from the camera and the reference antenna (Eq. 4.23)",
                 ),
                 (
@@ -136,13 +136,14 @@ pub struct TaskFile {
 #[derive(Debug, Clone, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct CalibrationFile {
-    /// `camera`: camera intrinsics (focus, mvo: required).
+    /// `camera`: camera intrinsics (focus: required; mvo: optional, for visual odometry).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub camera: Option<PathBuf>,
     /// `belt_plane`: camera pose relative to the belt plane (focus: required).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub belt_plane: Option<PathBuf>,
-    /// `antennas`: antenna positions (focus, mvo: required).
+    /// `antennas`: antenna positions (focus: required; mvo: optional, the antenna-camera
+    /// offsets visual odometry needs; a session's `poses.csv` places the antennas itself).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub antennas: Option<PathBuf>,
     /// `phase_offsets`: hardware phase offsets (focus: required; mvo: optional).
@@ -279,6 +280,30 @@ pub struct MvoParams {
     /// `initial_damping`: ρ¹, Algorithm 1's initial Levenberg-Marquardt damping, > 0 and
     /// <= 1e6 (default 0.01).
     pub initial_damping: f64,
+    /// `selection`: how a tag's answer is made from its array groups: `"lowest-hdop"` (the
+    /// thesis' Sec. 4.5) or `"whole-track"` (ours: Eq. 4.22 over every read at one γ; 4.4 cm
+    /// against 20 cm on the synthetic carts of `src/fusion/mvo/tests.rs`). Default
+    /// `"whole-track"`.
+    pub selection: MvoSelection,
+    /// `boresight`: where the antennas look, in the pose source's world frame (tags are
+    /// searched for in front of them), a non-zero vector (default [0, 0, 1]: the optical axis
+    /// of the first camera frame, antennas parallel to the camera as in Sec. 4.6).
+    pub boresight: [f64; 3],
+    /// `up`: up in the pose source's world frame (HDOP's horizontal plane is perpendicular to
+    /// it, Eq. 4.28), a non-zero vector not parallel to `boresight` (default [0, -1, 0]: the
+    /// OpenCV camera frame's y points down).
+    pub up: [f64; 3],
+}
+
+/// `selection` of an `mvo` task.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum MvoSelection {
+    /// Sec. 4.5: the array group with the lowest HDOP.
+    LowestHdop,
+    /// Ours: Eq. 4.22 over the whole track at one γ.
+    #[default]
+    WholeTrack,
 }
 
 impl Default for MvoParams {
@@ -294,6 +319,9 @@ impl Default for MvoParams {
             max_iterations: 30,
             stop_threshold_m: 1e-6,
             initial_damping: 0.01,
+            selection: MvoSelection::WholeTrack,
+            boresight: [0.0, 0.0, 1.0],
+            up: [0.0, -1.0, 0.0],
         }
     }
 }
@@ -409,10 +437,10 @@ pub struct FocusCalibration {
 /// An `mvo` task's calibration files (resolved paths).
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct MvoCalibration {
-    /// Camera intrinsics.
-    pub camera: PathBuf,
-    /// Antenna displacements.
-    pub antennas: PathBuf,
+    /// Camera intrinsics, if given (visual odometry; unused with a known path).
+    pub camera: Option<PathBuf>,
+    /// Antenna displacements, if given (visual odometry; unused with a known path).
+    pub antennas: Option<PathBuf>,
     /// Hardware phase offsets, if measured.
     pub phase_offsets: Option<PathBuf>,
 }
@@ -509,8 +537,8 @@ impl Task {
                 calibration: c,
             } => (
                 CalibrationFile {
-                    camera: Some(c.camera.clone()),
-                    antennas: Some(c.antennas.clone()),
+                    camera: c.camera.clone(),
+                    antennas: c.antennas.clone(),
                     phase_offsets: c.phase_offsets.clone(),
                     ..CalibrationFile::default()
                 },
@@ -810,8 +838,8 @@ fn validate_spec(
             TaskSpec::Mvo {
                 params: p,
                 calibration: MvoCalibration {
-                    camera: file("camera").unwrap_or_default(),
-                    antennas: file("antennas").unwrap_or_default(),
+                    camera: file("camera"),
+                    antennas: file("antennas"),
                     phase_offsets: file("phase_offsets"),
                 },
             }
@@ -888,6 +916,29 @@ fn validate_mvo(p: &MvoParams, pkey: &str, c: &mut Check) {
         1e6,
         "",
     );
+    let norm = |v: &[f64; 3]| v.iter().map(|x| x * x).sum::<f64>().sqrt();
+    for (k, v) in [("boresight", &p.boresight), ("up", &p.up)] {
+        let n = norm(v);
+        if !(n.is_finite() && n > 1e-9) {
+            c.push(
+                format!("{pkey}.{k}"),
+                format!("must be a finite non-zero vector, got {v:?}"),
+            );
+        }
+    }
+    let (b, u) = (p.boresight, p.up);
+    let cross = [
+        b[1] * u[2] - b[2] * u[1],
+        b[2] * u[0] - b[0] * u[2],
+        b[0] * u[1] - b[1] * u[0],
+    ];
+    let (nb, nu) = (norm(&b), norm(&u));
+    if nb > 1e-9 && nu > 1e-9 && norm(&cross) / (nb * nu) < 1e-3 {
+        c.push(
+            format!("{pkey}.up"),
+            "must not be parallel to boresight".to_string(),
+        );
+    }
 }
 
 fn validate_orien3d(

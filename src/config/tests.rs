@@ -676,10 +676,22 @@ fn mvo_search_steps_must_nest() {
         "tasks[0].params.array_len",
         "2..=10000",
     );
+    // The calibration files are optional for mvo (a known path needs none).
+    parse(&text("").replace("antennas = \"cal/antennas.toml\"\n", "")).unwrap();
     problem_at(
-        &text("").replace("antennas = \"cal/antennas.toml\"\n", ""),
-        "tasks[0].calibration.antennas",
-        "missing",
+        &text("boresight = [0.0, 0.0, 0.0]\n"),
+        "tasks[0].params.boresight",
+        "non-zero",
+    );
+    problem_at(
+        &text("boresight = [0.0, 1.0, 0.0]\nup = [0.0, -2.0, 0.0]\n"),
+        "tasks[0].params.up",
+        "parallel",
+    );
+    problem_at(
+        &text("selection = \"best\"\n"),
+        "tasks[0].params.selection",
+        "",
     );
     assert!(parse(&text("phase_offsets = 1\n")).is_err());
     let ok = text("").replace("[tasks.params]\n", "phase_offsets = \"cal/phase.toml\"\n");

@@ -9,6 +9,7 @@ use crate::sync::{EpcFilter, Subscription, SyncMode, SyncSettings};
 
 use super::focus::{FocusSetupFiles, FocusTask, SharedFocusCounters};
 use super::graph::TaskSpec;
+use super::mvo::{MvoTask, SharedMvoCounters};
 use super::task::{ReadsTask, ResultSink, Task};
 
 /// Why the graph cannot be built from a configuration.
@@ -17,7 +18,7 @@ pub enum AppError {
     /// A task kind this build cannot run yet.
     #[error(
         "tasks[{index}] ({name}): the `{kind}` task is not implemented in this version of \
-         tagsight; only `reads` and `focus` run today"
+         tagsight; `reads` and `focus` run today, and `mvo` over a session with poses.csv"
     )]
     NotImplemented {
         /// Its place in the list.
@@ -26,6 +27,16 @@ pub enum AppError {
         name: String,
         /// Its kind.
         kind: &'static str,
+    },
+    /// An mvo task's calibration, parameters or pose source are unusable.
+    #[error("tasks[{index}] ({name}): {source}")]
+    Mvo {
+        /// Its place in the list.
+        index: usize,
+        /// Its name.
+        name: String,
+        /// Why.
+        source: Box<super::mvo::MvoTaskError>,
     },
     /// A focus task's calibration or parameters are unusable.
     #[error("tasks[{index}] ({name}): {source}")]
@@ -73,7 +84,9 @@ pub fn subscription(index: usize, t: &TaskConfig) -> Result<Subscription, AppErr
         TaskKindSpec::Focus { params, .. } => SyncMode::PerFrame {
             same_channel: params.same_channel,
         },
-        TaskKindSpec::Mvo { .. } | TaskKindSpec::Orien3d { .. } => SyncMode::PerFrame {
+        // RF-MVO takes every read (Sec. 4.3.1: an array is L consecutive reads).
+        TaskKindSpec::Mvo { .. } => SyncMode::EveryRead,
+        TaskKindSpec::Orien3d { .. } => SyncMode::PerFrame {
             same_channel: false,
         },
     };
@@ -91,8 +104,9 @@ pub fn subscription(index: usize, t: &TaskConfig) -> Result<Subscription, AppErr
 pub fn task_specs(
     cfg: &Config,
     sink: impl FnMut(TaskId) -> Box<dyn ResultSink>,
+    session: Option<&std::path::Path>,
 ) -> Result<Vec<TaskSpec>, AppError> {
-    build_tasks(cfg, sink).map(|t| t.specs)
+    build_tasks_for_session(cfg, sink, session).map(|t| t.specs)
 }
 
 /// The graph's tasks, and a view of each focus task's counters.
@@ -101,6 +115,8 @@ pub struct Tasks {
     pub specs: Vec<TaskSpec>,
     /// Each focus task's id and counters (updated after every sample).
     pub focus: Vec<(TaskId, SharedFocusCounters)>,
+    /// Each mvo task's id and counters (updated after every sample).
+    pub mvo: Vec<(TaskId, SharedMvoCounters)>,
     /// Calibration files marked `example = true` that some task runs on.
     pub example_files: Vec<std::path::PathBuf>,
 }
@@ -115,10 +131,25 @@ pub struct Tasks {
 /// [`AppError::Epcs`] for an EPC filter the synchroniser refuses.
 pub fn build_tasks(
     cfg: &Config,
+    sink: impl FnMut(TaskId) -> Box<dyn ResultSink>,
+) -> Result<Tasks, AppError> {
+    build_tasks_for_session(cfg, sink, None)
+}
+
+/// [`build_tasks`] for a replay of the session in `session` (`None`: live): an `mvo` task
+/// takes its pose source from the session's `poses.csv`; without a session (or without the
+/// file) it is refused, since visual odometry is not in this build.
+///
+/// # Errors
+/// As [`build_tasks`], and [`AppError::Mvo`].
+pub fn build_tasks_for_session(
+    cfg: &Config,
     mut sink: impl FnMut(TaskId) -> Box<dyn ResultSink>,
+    session: Option<&std::path::Path>,
 ) -> Result<Tasks, AppError> {
     let mut specs = Vec::new();
     let mut focus = Vec::new();
+    let mut mvo = Vec::new();
     let mut example_files = Vec::new();
     for (index, t) in cfg.tasks.iter().enumerate() {
         let id = t.id;
@@ -146,7 +177,32 @@ pub fn build_tasks(
                         .map_err(|e| e.to_string())
                 })
             }
-            TaskKindSpec::Mvo { .. } | TaskKindSpec::Orien3d { .. } => {
+            TaskKindSpec::Mvo { .. } => {
+                let err = |source| AppError::Mvo {
+                    index,
+                    name: t.name.clone(),
+                    source: Box::new(source),
+                };
+                super::mvo::check_calibration(t).map_err(err)?;
+                let poses = match session {
+                    Some(dir) => super::mvo::session_pose_source(dir, &t.antennas).map_err(err)?,
+                    None => {
+                        return Err(err(super::mvo::MvoTaskError::NoPoses(String::new())));
+                    }
+                };
+                let shared = SharedMvoCounters::default();
+                let mode = cfg.reader.mode;
+                // Built once here so that bad parameters stop the start.
+                MvoTask::new(id, t.clone(), mode, poses.clone(), shared.clone()).map_err(err)?;
+                mvo.push((id, shared.clone()));
+                let task = t.clone();
+                Box::new(move || {
+                    MvoTask::new(id, task.clone(), mode, poses.clone(), shared.clone())
+                        .map(|f| Box::new(f) as Box<dyn Task>)
+                        .map_err(|e| e.to_string())
+                })
+            }
+            TaskKindSpec::Orien3d { .. } => {
                 return Err(AppError::NotImplemented {
                     index,
                     name: t.name.clone(),
@@ -167,6 +223,7 @@ pub fn build_tasks(
     Ok(Tasks {
         specs,
         focus,
+        mvo,
         example_files,
     })
 }
@@ -180,7 +237,19 @@ pub fn build_tasks(
 /// # Errors
 /// As [`build_tasks`].
 pub fn check_tasks(cfg: &Config) -> Result<Vec<std::path::PathBuf>, AppError> {
-    build_tasks(cfg, |_| Box::new(DiscardSink)).map(|t| t.example_files)
+    check_tasks_for_session(cfg, None)
+}
+
+/// [`check_tasks`] for a replay of the session in `session` (`None`: live, as `run` and
+/// `check-config`).
+///
+/// # Errors
+/// As [`build_tasks_for_session`].
+pub fn check_tasks_for_session(
+    cfg: &Config,
+    session: Option<&std::path::Path>,
+) -> Result<Vec<std::path::PathBuf>, AppError> {
+    build_tasks_for_session(cfg, |_| Box::new(DiscardSink), session).map(|t| t.example_files)
 }
 
 /// A sink that keeps nothing: the tasks [`check_tasks`] builds never run.
@@ -194,7 +263,10 @@ impl ResultSink for DiscardSink {
 
 /// Whether any task needs camera frames (with pixels).
 pub fn needs_frames(cfg: &Config) -> bool {
-    cfg.tasks.iter().any(|t| t.kind().needs_camera())
+    // The mvo task places its reads with a session's poses.csv until visual odometry exists.
+    cfg.tasks
+        .iter()
+        .any(|t| t.kind().needs_camera() && t.kind() != crate::config::TaskKind::Mvo)
 }
 
 /// Results into the publisher thread: live, dropped (and counted by the handle) when its

@@ -40,6 +40,8 @@ pub struct Collected {
     pub fed: ReplayFed,
     /// Each focus task's counters at the end.
     pub focus: Vec<(TaskId, FocusTaskCounters)>,
+    /// Each mvo task's counters at the end.
+    pub mvo: Vec<(TaskId, super::mvo::MvoTaskCounters)>,
     /// Reads the synchroniser counted late (none are expected in a lossless replay).
     pub late_reads: u64,
 }
@@ -72,7 +74,8 @@ pub fn replay_results(dir: &Path, cfg: &Config) -> Result<Collected, CollectErro
     };
     let opts = ReplayOptions { video, fps: None };
     let store = Arc::new(Mutex::new(Vec::new()));
-    let tasks = app::build_tasks(cfg, |_| Box::new(VecSink(Arc::clone(&store))))?;
+    let tasks =
+        app::build_tasks_for_session(cfg, |_| Box::new(VecSink(Arc::clone(&store))), Some(dir))?;
     let clock: Arc<dyn llrp::clock::Clock> = Arc::new(llrp::clock::SystemClock);
     let graph = Graph::start(GraphSpec {
         delivery: Delivery::Lossless,
@@ -95,10 +98,16 @@ pub fn replay_results(dir: &Path, cfg: &Config) -> Result<Collected, CollectErro
         .iter()
         .map(|(id, c)| (*id, *c.lock().unwrap_or_else(|p| p.into_inner())))
         .collect();
+    let mvo = tasks
+        .mvo
+        .iter()
+        .map(|(id, c)| (*id, c.lock().unwrap_or_else(|p| p.into_inner()).clone()))
+        .collect();
     Ok(Collected {
         results,
         fed,
         focus,
+        mvo,
         late_reads: counters
             .late_reads
             .load(std::sync::atomic::Ordering::Relaxed),

@@ -15,6 +15,7 @@ pub mod counters;
 pub mod focus;
 pub mod graph;
 pub mod inbox;
+pub mod mvo;
 pub mod notify;
 pub mod source;
 pub mod status;

@@ -27,6 +27,10 @@ pub trait Task: Send {
     /// # Errors
     /// When the change cannot be applied to a running task.
     fn reload(&mut self, new: &TaskConfig) -> Result<(), String>;
+
+    /// The input has ended (the inbox closed: a replay's end, a stop): last results, if the
+    /// task holds any back (the `mvo` task's final estimates). Default: nothing.
+    fn finish(&mut self, _out: &mut Vec<TaskResult>) {}
 }
 
 /// Builds a task; called again to restart it after a panic. `Err` (why) gives the task up.
@@ -105,6 +109,17 @@ pub fn run_task(
                 Err(why) => tracing::warn!(%why, "task parameters not reloaded"),
             },
         }
+    }
+    out.clear();
+    let finished = std::panic::catch_unwind(AssertUnwindSafe(|| task.finish(&mut out))).is_ok();
+    if finished {
+        for r in out.drain(..) {
+            if sink.put(r) {
+                counters.results.fetch_add(1, Ordering::Relaxed);
+            }
+        }
+    } else {
+        tracing::error!("task panicked while finishing");
     }
     counters.set_state(TaskState::Stopped);
 }

@@ -19,6 +19,7 @@ pub mod experiment;
 pub mod files;
 pub mod fit;
 pub mod localization;
+pub mod mvo;
 pub mod plot;
 pub mod roc;
 pub mod segments;

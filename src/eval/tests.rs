@@ -442,6 +442,10 @@ fn other_tasks_and_kinds_are_counted_not_evaluated() {
         epc: Epc::from_hex(A).unwrap(),
         position_m: [0.0; 3],
         hdop: 1.0,
+        scale: 1.0,
+        array_index: 0,
+        arrays: 1,
+        family: crate::results::PositionFamily::Determined,
     }));
     let r = evaluate(&truth, &results, &settings(5));
     assert_eq!(r.results.other_tasks, n_other);

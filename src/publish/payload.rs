@@ -22,8 +22,8 @@ use serde_json::{json, Map, Value};
 
 use crate::model::{Epc, TagRead, Timestamp};
 use crate::results::{
-    Identity, Orientation, PixelBox, Position, Status, SyncedRead, TaskHealth, TaskId, TaskResult,
-    TaskState, Trajectory, TrajectoryPoint,
+    Identity, Orientation, PixelBox, Position, PositionFamily, Status, SyncedRead, TaskHealth,
+    TaskId, TaskResult, TaskState, Trajectory, TrajectoryPoint,
 };
 
 /// Version of every payload layout in this file. Bumped on any change of a payload's bytes;
@@ -293,7 +293,7 @@ impl Default for TrajectoryPayload {
 
 /// Service `positions`: where a stationary tag is (RF-MVO, Sec. 4.5).
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
-#[type_name("TagsightPositionV1")]
+#[type_name("TagsightPositionV2")]
 #[repr(C)]
 pub struct PositionPayload {
     /// `utc_ns`: when the estimate was made.
@@ -304,6 +304,24 @@ pub struct PositionPayload {
     pub position_m: [f64; 3],
     /// Horizontal dilution of precision.
     pub hdop: f64,
+    /// γ*, metres per unit of the camera path (1 for a known path).
+    pub scale: f64,
+    /// The reference array index of the estimate's group.
+    pub array_index: u32,
+    /// Array groups with an estimate.
+    pub arrays: u32,
+    /// 0 determined, 1 mirror pair, 2 circle ([`PositionFamily`]).
+    pub family: u8,
+    /// Zero.
+    pub reserved: [u8; 7],
+}
+
+fn family_code(f: PositionFamily) -> u8 {
+    match f {
+        PositionFamily::Determined => 0,
+        PositionFamily::Mirror => 1,
+        PositionFamily::Circle => 2,
+    }
 }
 
 /// Service `orientations`: which way a two-tag array faces (RF-Orien3D, Eq. 5.30).
@@ -516,7 +534,7 @@ const _: () = {
     assert!(s::<IdentityPayload>() == 24 + 64 + 16 + 1 + 7 + 8);
     assert!(s::<TrajectoryPointPayload>() == 8 + 24 + 16);
     assert!(s::<TrajectoryPayload>() == 24 + 64 + 4 + 4 + 48 * MAX_TRAJECTORY_POINTS);
-    assert!(s::<PositionPayload>() == 24 + 64 + 24 + 8);
+    assert!(s::<PositionPayload>() == 24 + 64 + 24 + 8 + 8 + 4 + 4 + 1 + 7);
     assert!(s::<OrientationPayload>() == 24 + 64 + 64 + 3 * 8);
     assert!(s::<TaskHealthPayload>() == 2 + 1 + 1 + 4 + 4 * 8);
     assert!(s::<StatusPayload>() == 24 + 3 * 8 + 8 * MAX_ANTENNAS + 4 * 8 + 3 + 5 + 40 * MAX_TASKS);
@@ -784,6 +802,11 @@ pub fn encode_position(r: &Position, sequence: u64) -> Result<PositionPayload, E
         epc: epc_bytes(&r.epc),
         position_m: position(&r.position_m, "position_m")?,
         hdop: finite(r.hdop, || "hdop".into())?,
+        scale: finite(r.scale, || "scale".into())?,
+        array_index: r.array_index,
+        arrays: r.arrays,
+        family: family_code(r.family),
+        reserved: [0; 7],
     })
 }
 
@@ -1085,6 +1108,20 @@ pub fn decode_position_payload(p: &PositionPayload) -> Result<(SampleInfo, Posit
             epc: decode_epc(&p.epc, "epc")?,
             position_m: decode_position(&p.position_m, "position_m")?,
             hdop: check_finite(p.hdop, || "hdop".into())?,
+            scale: check_finite(p.scale, || "scale".into())?,
+            array_index: p.array_index,
+            arrays: p.arrays,
+            family: match p.family {
+                0 => PositionFamily::Determined,
+                1 => PositionFamily::Mirror,
+                2 => PositionFamily::Circle,
+                other => {
+                    return Err(DecodeError::Undefined {
+                        field: "family".into(),
+                        value: u64::from(other),
+                    })
+                }
+            },
         },
     ))
 }
@@ -1273,7 +1310,9 @@ pub fn position_json(p: &PositionPayload) -> Result<Value, DecodeError> {
     let (info, r) = decode_position_payload(p)?;
     Ok(extend(
         json_header(&info),
-        json!({"epc": r.epc.to_hex(), "position_m": r.position_m, "hdop": r.hdop}),
+        json!({"epc": r.epc.to_hex(), "position_m": r.position_m, "hdop": r.hdop,
+            "scale": r.scale, "array_index": r.array_index, "arrays": r.arrays,
+            "family": r.family.name()}),
     ))
 }
 
@@ -1448,6 +1487,10 @@ mod tests {
             epc: epc("01"),
             position_m: [0.0, f64::INFINITY, 0.0],
             hdop: 1.0,
+            scale: 1.0,
+            array_index: 0,
+            arrays: 1,
+            family: PositionFamily::Determined,
         };
         assert_eq!(
             encode_position(&pos, 0).unwrap_err().to_string(),
@@ -1558,6 +1601,10 @@ mod tests {
             epc: epc("aa"),
             position_m: [0.1, -0.2, 1.5],
             hdop: 1.75,
+            scale: 0.5,
+            array_index: 3,
+            arrays: 7,
+            family: PositionFamily::Circle,
         };
         assert_eq!(
             decode_position_payload(&encode_position(&pos, 2).unwrap())
@@ -1711,9 +1758,16 @@ mod tests {
         for k in PayloadKind::ALL {
             assert_eq!(PayloadKind::from_service(k.service()), Some(k));
             assert!(k.type_name().starts_with("Tagsight"));
+            // The header's layout version is the frame's; a payload whose bytes changed
+            // carries its own number in its type name (positions: V2, issue 13).
+            let v = if k == PayloadKind::Position {
+                2
+            } else {
+                LAYOUT_VERSION
+            };
             assert!(
-                k.type_name().ends_with(&format!("V{LAYOUT_VERSION}")),
-                "{} must carry layout version {LAYOUT_VERSION}",
+                k.type_name().ends_with(&format!("V{v}")),
+                "{} must carry layout version {v}",
                 k.type_name()
             );
         }
@@ -1854,12 +1908,17 @@ mod doc_tests {
                 }
             ),
             layout!(
-                "TagsightPositionV1",
+                "TagsightPositionV2",
                 PositionPayload {
                     header: "Header",
                     epc: "Epc",
                     position_m: "f64[3]",
                     hdop: "f64",
+                    scale: "f64",
+                    array_index: "u32",
+                    arrays: "u32",
+                    family: "u8",
+                    reserved: "u8[7]",
                 }
             ),
             layout!(

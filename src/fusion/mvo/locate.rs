@@ -51,7 +51,7 @@ use super::settings::{MvoSettings, Selection};
 use super::spectrum::{
     coarse_grid, refine_eq_4_20, search_eq_4_12, Directions, RefinementPatch, SpectrumArray,
 };
-use super::track::refine_over_track;
+use super::track::{locate_known_path, refine_over_track};
 
 /// Relative change of γ after which Algorithm 1 refines the DOAs (Eq. 4.20) and intersects
 /// the lines again.
@@ -205,6 +205,13 @@ impl Locator {
     /// # Errors
     /// As [`Self::estimate_arrays`].
     pub fn locate_tag(&self, arrays: &[VirtualArray<'_>]) -> Result<TagEstimate, MvoError> {
+        if self.settings.selection == Selection::WholeTrack && self.settings.known_scale.is_some() {
+            // A metric path: the whole track from a grid start ([`locate_known_path`]); Sec.
+            // 4.4's initialisation only when that fails.
+            if let Ok(t) = locate_known_path(arrays, &self.settings) {
+                return Ok(t);
+            }
+        }
         let all = self.estimate_arrays(arrays)?;
         let lowest = self.lowest_hdop(&all)?;
         if self.settings.selection == Selection::WholeTrack {

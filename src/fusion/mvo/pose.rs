@@ -7,6 +7,8 @@
 //! or inside a gap longer than [`PoseTrack::max_gap_us`] has no position ([`PoseGap`]): it is
 //! skipped and counted by the caller, never extrapolated.
 
+use std::collections::BTreeMap;
+
 use nalgebra::{UnitQuaternion, Vector3};
 
 /// One timed pose: a position (metres, or VO units) and optionally an orientation (the body's
@@ -149,6 +151,86 @@ impl PoseTrack {
     }
 }
 
+/// Where the `mvo` task takes each read's antenna position from: the seam between RF-MVO
+/// and whatever knows the path.
+#[derive(Debug, Clone, PartialEq)]
+pub enum PoseSource {
+    /// A metric path per antenna (a session's `poses.csv`: motion capture, wheel odometry, a
+    /// robot's localisation). Each read's element is the antenna position itself (offset 0)
+    /// and the scale is known (γ = 1): Eq. 4.7-4.9 and the γ search are skipped, as in the
+    /// thesis' "real-world camera trajectory" case (Sec. 4.7.3).
+    Antennas(BTreeMap<u16, PoseTrack>),
+    /// The camera's path (camera-to-world rotation + centre) and each antenna's calibrated
+    /// offset from the camera in the camera frame (ΔX_{A,C}, metres). Visual odometry pushes
+    /// one pose per frame ([`PoseSource::push_camera_pose`]) in its own arbitrary scale
+    /// (`metric: false`: γ is searched, Eq. 4.7-4.12); a metric camera path sets `metric`.
+    Camera {
+        /// Camera centres (VO units, or metres when `metric`) with camera-to-world rotations.
+        track: PoseTrack,
+        /// ΔX_{A,C} per antenna port, metres, camera axes.
+        offsets_m: BTreeMap<u16, Vector3<f64>>,
+        /// Whether the track is in metres.
+        metric: bool,
+    },
+}
+
+impl PoseSource {
+    /// γ when the path is metric (1), else `None` (searched).
+    pub fn known_scale(&self) -> Option<f64> {
+        match self {
+            Self::Antennas(_) | Self::Camera { metric: true, .. } => Some(1.0),
+            Self::Camera { metric: false, .. } => None,
+        }
+    }
+
+    /// The element of a read of antenna `port` at `time_us`: (X_C, offset) of
+    /// [`super::ArraySample`], i.e. the antenna at scale γ is `γ·X_C + offset` (Eq. 4.2, 4.17).
+    ///
+    /// # Errors
+    /// [`PoseGap`]: no track for the port (or no offset for it, or a camera pose without a
+    /// rotation: [`PoseGap::Empty`]), or the instant outside the track.
+    pub fn element(
+        &self,
+        port: u16,
+        time_us: i64,
+    ) -> Result<(Vector3<f64>, Vector3<f64>), PoseGap> {
+        match self {
+            Self::Antennas(tracks) => {
+                let t = tracks.get(&port).ok_or(PoseGap::Empty)?;
+                Ok((t.at(time_us)?.position, Vector3::zeros()))
+            }
+            Self::Camera {
+                track, offsets_m, ..
+            } => {
+                let offset = offsets_m.get(&port).ok_or(PoseGap::Empty)?;
+                let pose = track.at(time_us)?;
+                let r = pose.rotation.ok_or(PoseGap::Empty)?;
+                Ok((pose.position, r * offset))
+            }
+        }
+    }
+
+    /// Appends a camera pose (visual odometry, per frame); `Err` for a source without a camera
+    /// track or a pose not later than the last one.
+    ///
+    /// # Errors
+    /// The last pose's time (or `i64::MIN` for an antenna source).
+    pub fn push_camera_pose(&mut self, pose: TimedPose) -> Result<(), i64> {
+        match self {
+            Self::Camera { track, .. } => track.push(pose),
+            Self::Antennas(_) => Err(i64::MIN),
+        }
+    }
+
+    /// The ports it can place.
+    pub fn ports(&self) -> Vec<u16> {
+        match self {
+            Self::Antennas(t) => t.keys().copied().collect(),
+            Self::Camera { offsets_m, .. } => offsets_m.keys().copied().collect(),
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -181,5 +263,34 @@ mod tests {
         assert_eq!(t.at(1_000_001), Err(PoseGap::After));
         assert_eq!(t.at(500_000), Err(PoseGap::Gap { gap_us: 999_900 }));
         assert_eq!(PoseTrack::new().at(0), Err(PoseGap::Empty));
+    }
+
+    #[test]
+    fn a_camera_source_turns_the_offset_with_the_camera() {
+        let mut track = PoseTrack::new();
+        let quarter =
+            UnitQuaternion::from_axis_angle(&Vector3::z_axis(), std::f64::consts::FRAC_PI_2);
+        for t in [0, 100] {
+            track
+                .push(TimedPose {
+                    time_us: t,
+                    position: Vector3::new(t as f64, 0.0, 0.0),
+                    rotation: Some(quarter),
+                })
+                .unwrap();
+        }
+        let src = PoseSource::Camera {
+            track,
+            offsets_m: BTreeMap::from([(1, Vector3::new(0.2, 0.0, 0.0))]),
+            metric: false,
+        };
+        // Hand-worked: x turned by 90° about z is y.
+        let (c, o) = src.element(1, 50).unwrap();
+        assert!((c - Vector3::new(50.0, 0.0, 0.0)).norm() < 1e-12);
+        assert!((o - Vector3::new(0.0, 0.2, 0.0)).norm() < 1e-12);
+        assert_eq!(src.element(2, 50), Err(PoseGap::Empty));
+        assert_eq!(src.known_scale(), None);
+        let ants = PoseSource::Antennas(BTreeMap::new());
+        assert_eq!(ants.known_scale(), Some(1.0));
     }
 }

@@ -17,7 +17,7 @@
 
 use std::collections::BTreeMap;
 
-use nalgebra::Point3;
+use nalgebra::{Point3, Unit, Vector3};
 
 use super::array::{ArraySample, VirtualArray};
 use super::error::MvoError;
@@ -99,6 +99,29 @@ pub fn refine_over_track(
             .ok_or(MvoError::NoArrays)?,
     };
     let runs = runs(arrays);
+    solve_track(
+        &runs,
+        &origin,
+        start,
+        gamma0,
+        settings,
+        first.array_index,
+        estimates.estimates.len(),
+    )
+}
+
+/// Eq. 4.22 over `runs` from `start` (in the frame with its origin at the camera position
+/// `origin`), the mirror and family checks, HDOP of every position.
+fn solve_track(
+    runs: &[Vec<ArraySample>],
+    origin: &Vector3<f64>,
+    start: Point3<f64>,
+    gamma0: f64,
+    settings: &MvoSettings,
+    array_index: usize,
+    arrays: usize,
+) -> Result<TagEstimate, MvoError> {
+    let origin = *origin;
     let pairs: Vec<Vec<PhaseDifference>> = runs
         .iter()
         .map(|r| phase_differences(r, settings.phase_modulus))
@@ -156,8 +179,8 @@ pub fn refine_over_track(
         position_m,
         hdop,
         scale: gamma,
-        array_index: first.array_index,
-        arrays: estimates.estimates.len(),
+        array_index,
+        arrays,
         geometry: geometry.shifted(&(origin * gamma)),
         residual_rms_m,
         local_position_m: x,
@@ -167,9 +190,115 @@ pub fn refine_over_track(
     })
 }
 
+/// Grid step of [`locate_known_path`]'s start search, metres (ours: Eq. 4.22's residuals are
+/// path differences between neighbouring reads, smooth in the tag's position, so a coarse grid
+/// lands in the right basin).
+pub const START_GRID_STEP_M: f64 = 0.15;
+/// Farthest range in front of the antennas the start search covers, metres (ours: beyond the
+/// R420's read range at 30 dBm with an 8 dBi antenna for an H47, a few metres).
+pub const START_GRID_RANGE_M: f64 = 3.0;
+/// Every how many phase differences the start search scores (ours: cost, not accuracy: the
+/// descent that follows uses them all).
+pub const START_GRID_PAIR_STRIDE: usize = 4;
+
+/// Ours: RF-MVO with a known metric path (`known_scale`), without Sec. 4.4's initialisation.
+/// Along a straight path every virtual array is a line array, whose spectrum (Eq. 4.10) peaks
+/// on a cone around the path rather than at one direction, so the DOA lines of Eq. 4.15-4.21
+/// start Algorithm 1 anywhere on it (the simulated straight cart: metres off). With the path
+/// known, Eq. 4.22 over the whole track at γ is evaluated on a coarse grid in front of the
+/// antennas ([`START_GRID_STEP_M`], up to [`START_GRID_RANGE_M`]) and descended from the two
+/// lowest points; the lowest answer is kept, mirrored to the front if needed, and its family
+/// reported as in [`refine_over_track`].
+///
+/// # Errors
+/// [`MvoError::InvalidSettings`] without `known_scale`, [`MvoError::NoArrays`], and
+/// [`refine_over_track`]'s.
+pub fn locate_known_path(
+    arrays: &[VirtualArray<'_>],
+    settings: &MvoSettings,
+) -> Result<TagEstimate, MvoError> {
+    let gamma = settings.known_scale.ok_or(MvoError::InvalidSettings {
+        field: "known_scale",
+        reason: "locate_known_path needs a known scale".into(),
+    })?;
+    let runs = runs(arrays);
+    let origin = runs
+        .first()
+        .and_then(|r| r.first())
+        .map(|s| s.camera)
+        .ok_or(MvoError::NoArrays)?;
+    let at: Vec<Vector3<f64>> = runs
+        .iter()
+        .flatten()
+        .map(|s| (s.camera - origin) * gamma + s.offset_m)
+        .collect();
+    let n = at.len() as f64;
+    let centroid = at.iter().fold(Vector3::zeros(), |a, p| a + p) / n;
+    let b = settings.boresight.into_inner();
+    // The path's main direction across the boresight: the farthest position from the first.
+    let along = at
+        .iter()
+        .map(|p| (p - at[0]) - b * (p - at[0]).dot(&b))
+        .max_by(|x, y| x.norm().total_cmp(&y.norm()))
+        .and_then(|v| Unit::try_new(v, 1e-6))
+        .unwrap_or_else(|| Unit::new_normalize(b.cross(&settings.up.into_inner())));
+    let side = Unit::try_new(b.cross(&along), 1e-9).ok_or(MvoError::NoArrays)?;
+    let extent = at
+        .iter()
+        .map(|p| (p - centroid).dot(&along).abs())
+        .fold(0.0, f64::max);
+    let pairs: Vec<Vec<PhaseDifference>> = runs
+        .iter()
+        .map(|r| phase_differences(r, settings.phase_modulus))
+        .collect();
+    // The grid scores every START_GRID_PAIR_STRIDE-th pair: it only has to find the basin.
+    let thinned: Vec<Vec<PhaseDifference>> = pairs
+        .iter()
+        .map(|p| p.iter().step_by(START_GRID_PAIR_STRIDE).copied().collect())
+        .collect();
+    let inputs: Vec<(&[ArraySample], &[PhaseDifference])> = runs
+        .iter()
+        .zip(&thinned)
+        .map(|(r, p)| (r.as_slice(), p.as_slice()))
+        .collect();
+    let problem = JointProblem::new(&inputs, &origin);
+    let step = START_GRID_STEP_M;
+    let half_along = extent + 1.0;
+    let steps = |lo: f64, hi: f64| {
+        let k = ((hi - lo) / step).floor() as i64;
+        (0..=k).map(move |i| lo + i as f64 * step)
+    };
+    let mut scored: Vec<(f64, Point3<f64>)> = Vec::new();
+    for r in steps(step, START_GRID_RANGE_M) {
+        for a in steps(-half_along, half_along) {
+            for c in steps(-1.05, 1.05) {
+                let p =
+                    Point3::from(centroid + b * r + along.into_inner() * a + side.into_inner() * c);
+                if let Ok(e2) = problem.cost_eq_4_22(&p, gamma) {
+                    scored.push((e2, p));
+                }
+            }
+        }
+    }
+    scored.sort_by(|x, y| x.0.total_cmp(&y.0));
+    let mut best: Option<(f64, TagEstimate)> = None;
+    let mut last_err = MvoError::NoArrays;
+    for (_, start) in scored.iter().take(2) {
+        match solve_track(&runs, &origin, *start, gamma, settings, 0, arrays.len()) {
+            Ok(t) => {
+                let cost = t.residual_rms_m;
+                if best.as_ref().is_none_or(|(c, _)| cost < *c) {
+                    best = Some((cost, t));
+                }
+            }
+            Err(e) => last_err = e,
+        }
+    }
+    best.map(|(_, t)| t).ok_or(last_err)
+}
+
 #[cfg(test)]
 mod tests {
-    use nalgebra::Vector3;
 
     use super::*;
 

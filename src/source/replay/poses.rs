@@ -220,21 +220,22 @@ pub fn parse(path: &Path, text: &str) -> Result<SessionPoses, PosesError> {
             return Err(err(n, c0, format!("utc_us: must be >= 0, found {time_us}")));
         }
         let (c1, s) = f[1];
-        let source =
-            if s == "camera" {
-                PoseSourceId::Camera
-            } else {
-                match s.parse::<u16>() {
-                    Ok(p) if p >= 1 => PoseSourceId::Antenna(p),
-                    _ => return Err(err(
+        let source = if s == "camera" {
+            PoseSourceId::Camera
+        } else {
+            match s.parse::<u16>() {
+                Ok(p) if p >= 1 => PoseSourceId::Antenna(p),
+                _ => {
+                    return Err(err(
                         n,
                         c1,
                         format!(
                             "source: expected an antenna port 1..=65535 or `camera`, found `{s}`"
                         ),
-                    )),
+                    ))
                 }
-            };
+            }
+        };
         let number = |i: usize, name: &str, limit: f64| -> Result<f64, PosesError> {
             let (c, v) = f[i];
             match v.parse::<f64>() {
@@ -298,9 +299,12 @@ pub fn parse(path: &Path, text: &str) -> Result<SessionPoses, PosesError> {
     Ok(out)
 }
 
+/// One row to write: utc_us, source, position, rotation.
+pub type PoseRow = (i64, PoseSourceId, Vector3<f64>, Option<UnitQuaternion<f64>>);
+
 /// Writes poses as `poses.csv` text (the header with rotation when any row has one; rows
 /// without one then get the identity).
-pub fn to_csv(rows: &[(i64, PoseSourceId, Vector3<f64>, Option<UnitQuaternion<f64>>)]) -> String {
+pub fn to_csv(rows: &[PoseRow]) -> String {
     let with_rotation = rows.iter().any(|r| r.3.is_some());
     let mut s = String::with_capacity(rows.len() * 64 + 64);
     s.push_str(if with_rotation {
