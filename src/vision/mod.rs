@@ -16,6 +16,7 @@
 //!   the belt plane's pose from one checkerboard image (solvePnP), and their files.
 //! - [`annotate`]: the `focus` task's identities and trajectories drawn on a session's frames,
 //!   written as an annotated MJPG AVI.
+//! - [`vo`]: monocular visual odometry for RF-MVO (Sec. 4.2): camera poses up to one scale.
 //!
 //! OpenCV calls block: call these off the async threads (`shared/docs/STYLE.md`). No function
 //! here panics on a bad image (empty, wrong type or size): each returns a [`VisionError`] that
@@ -28,6 +29,7 @@ pub mod foreground;
 pub mod metrics;
 pub mod plane;
 pub mod proposals;
+pub mod vo;
 
 use opencv::core::{self, Mat};
 use opencv::imgproc;
