@@ -80,6 +80,7 @@ struct Summary<'a> {
     threshold_at_fpr_0_1: Option<f64>,
     localization_error: Option<f64>,
     auc: Option<f64>,
+    operating_point: crate::eval::OperatingPoint,
     segments: SegmentCounts,
     frames: usize,
     undecided: usize,
@@ -111,6 +112,7 @@ pub fn run(args: &EvalArgs) -> Result<(), CliError> {
     }
     let method = params.method;
     let samples_n = params.samples_n as usize;
+    let delta_roi = params.delta_roi;
     cfg.tasks = vec![task.clone()];
     let truth = read_truth(&args.session).map_err(|e| CliError::Eval(e.to_string()))?;
     let prefixes: Vec<String> = task.epcs.iter().map(|p| p.as_str().to_owned()).collect();
@@ -127,6 +129,7 @@ pub fn run(args: &EvalArgs) -> Result<(), CliError> {
         task: Some(task.id),
         samples_n,
         epc_prefixes: task.epcs.iter().map(|p| p.as_str().to_owned()).collect(),
+        delta_roi: Some(delta_roi),
         ..EvalSettings::default()
     };
     let mut report = evaluate(&truth, &collected.results, &settings);
@@ -156,6 +159,7 @@ pub fn run(args: &EvalArgs) -> Result<(), CliError> {
         threshold_at_fpr_0_1: report.threshold_at_fpr_0_1,
         localization_error: report.localization_error,
         auc: report.auc,
+        operating_point: report.operating_point,
         segments: report.segments,
         frames: report.frames,
         undecided: report.undecided.len(),

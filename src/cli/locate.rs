@@ -70,7 +70,7 @@ fn parse_vector(s: &str) -> Result<[f64; 3], String> {
 /// One tag in positions.json.
 #[derive(Debug, Clone, Serialize)]
 pub struct LocatedTag {
-    /// EPC, upper-case hex.
+    /// EPC, lower-case hex.
     pub epc: String,
     /// Metres, the pose source's world frame.
     pub position_m: [f64; 3],
@@ -208,7 +208,7 @@ pub fn located(positions: &[Position], counters: MvoTaskCounters) -> Located {
         tags: positions
             .iter()
             .map(|p| LocatedTag {
-                epc: p.epc.to_hex().to_uppercase(),
+                epc: p.epc.to_hex(),
                 position_m: p.position_m,
                 hdop: p.hdop,
                 arrays: p.arrays,

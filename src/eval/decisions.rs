@@ -21,7 +21,7 @@ use crate::results::{Identity, TaskId, TaskResult, Trajectory, TrajectoryPoint};
 /// One decision about one tag, as the evaluation sees it.
 #[derive(Debug, Clone, PartialEq)]
 pub struct DecisionRecord {
-    /// The tag, upper-case hex (as `truth.json` writes EPCs).
+    /// The tag, lower-case hex (as `truth.json` writes EPCs).
     pub epc: String,
     /// The decision's time: the identity's (the newest sample's frame); never before the
     /// trajectory's newest point.
@@ -156,5 +156,5 @@ pub fn decisions_from_results(
 }
 
 fn epc_key(epc: &Epc) -> String {
-    epc.to_hex().to_ascii_uppercase()
+    epc.to_hex().to_ascii_lowercase()
 }

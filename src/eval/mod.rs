@@ -61,6 +61,10 @@ pub struct EvalSettings {
     /// Hex EPC prefixes of the tags the task looks at (its `epcs`); truth tags outside them are
     /// not expected to get decisions. Empty: every tag.
     pub epc_prefixes: Vec<String>,
+    /// The task's configured δ_ROI (what its published `in_roi` flags were decided with), for
+    /// [`Report::operating_point`]; `None`: unknown (the point is still computed from the
+    /// flags, without the threshold).
+    pub delta_roi: Option<f64>,
 }
 
 impl Default for EvalSettings {
@@ -72,6 +76,7 @@ impl Default for EvalSettings {
             iou_threshold: 0.5,
             max_frame_gap_ns: 20_000_000,
             epc_prefixes: Vec::new(),
+            delta_roi: None,
         }
     }
 }
@@ -103,7 +108,7 @@ pub struct SegmentCounts {
 /// One tag in the report.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct TagReport {
-    /// Upper-case hex.
+    /// Lower-case hex.
     pub epc: String,
     /// What the truth says it is.
     pub truth: TagClass,
@@ -122,10 +127,65 @@ pub struct TagReport {
 /// A tag that got no decision at all.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
 pub struct UndecidedTag {
-    /// Upper-case hex.
+    /// Lower-case hex.
     pub epc: String,
     /// What the truth says it is (`roi_object`: a positive that was missed).
     pub truth: TagClass,
+}
+
+/// The stream as a subscriber gets it: every published identity's own `in_roi` flag (decided by
+/// the task at its configured δ_ROI, Eq. 3.41) against the truth at that identity's frame. Not
+/// trials and not a threshold chosen afterwards: what an integrator acting on each message sees.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct OperatingPoint {
+    /// The configured δ_ROI, when known.
+    pub delta_roi: Option<f64>,
+    /// Identities scored (those with a truth frame within `max_frame_gap_ns`).
+    pub identities: usize,
+    /// Of those, the tag rode an object inside the ROI at that frame.
+    pub positives: usize,
+    /// Published `in_roi: true` among the positives / positives; `None` without positives.
+    pub tpr: Option<f64>,
+    /// Published `in_roi: true` among the negatives / negatives; `None` without negatives.
+    pub fpr: Option<f64>,
+    /// Correct among the published `in_roi: true`; `None` when none was published.
+    pub precision: Option<f64>,
+}
+
+/// The [`OperatingPoint`] of the decisions in `by_epc`: each decision's `in_roi` against
+/// whether its tag's carrier is inside the ROI at the nearest truth frame (no carrier, or a
+/// carrier outside: negative). Decisions without a truth frame within `max_gap_ns` are skipped.
+pub fn operating_point(
+    index: &TruthIndex<'_>,
+    by_epc: &BTreeMap<String, Vec<DecisionRecord>>,
+    delta_roi: Option<f64>,
+    max_gap_ns: i64,
+) -> OperatingPoint {
+    let (mut tp, mut fp, mut pos, mut neg) = (0usize, 0usize, 0usize, 0usize);
+    for (epc, decisions) in by_epc {
+        for d in decisions {
+            let Some(frame) = index.nearest_frame(d.t, max_gap_ns) else {
+                continue;
+            };
+            let positive = TruthIndex::carrier_object(frame, epc).is_some_and(|o| o.in_roi);
+            if positive {
+                pos += 1;
+                tp += usize::from(d.in_roi);
+            } else {
+                neg += 1;
+                fp += usize::from(d.in_roi);
+            }
+        }
+    }
+    let ratio = |a: usize, b: usize| (b > 0).then(|| a as f64 / b as f64);
+    OperatingPoint {
+        delta_roi,
+        identities: pos + neg,
+        positives: pos,
+        tpr: ratio(tp, pos),
+        fpr: ratio(fp, neg),
+        precision: ratio(tp, tp + fp),
+    }
 }
 
 /// The evaluation's outcome, written as `report.json`.
@@ -145,6 +205,8 @@ pub struct Report {
     pub localization_error: Option<f64>,
     /// Area under the ROC.
     pub auc: Option<f64>,
+    /// The stream as published, at the task's configured δ_ROI ([`operating_point`]).
+    pub operating_point: OperatingPoint,
     /// The ROC points, threshold decreasing.
     pub roc: Vec<RocPoint>,
     /// Frames in the session (truth frames).
@@ -239,6 +301,12 @@ pub fn evaluate(truth: &Truth, results: &[TaskResult], settings: &EvalSettings) 
         .filter(|t| t.truth == TagClass::RoiObject && t.positive_segments == 0)
         .map(|t| t.epc.clone())
         .collect();
+    let point = operating_point(
+        &index,
+        &by_epc,
+        settings.delta_roi,
+        settings.max_frame_gap_ns,
+    );
     let tpr = tpr_at_fpr(&curve, REPORT_FPR);
     let with_misses = tpr.map(|r| {
         let p = curve.positives as f64;
@@ -256,6 +324,7 @@ pub fn evaluate(truth: &Truth, results: &[TaskResult], settings: &EvalSettings) 
         tpr_at_fpr_0_1_with_misses: with_misses,
         localization_error: localization::mean(&localization_errors),
         auc: auc(&curve),
+        operating_point: point,
         roc: curve.points,
         frames: truth.frames.len(),
         samples_n: settings.samples_n,

@@ -13,7 +13,7 @@ use crate::sim::truth::Truth;
 /// One tag's outcome.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct TagOutcome {
-    /// EPC, upper-case hex.
+    /// EPC, lower-case hex.
     pub epc: String,
     /// The estimate, metres (`None`: no estimate).
     pub estimate_m: Option<[f64; 3]>,
@@ -126,7 +126,7 @@ pub fn evaluate_positions(
                     families += 1;
                 }
                 TagOutcome {
-                    epc: t.epc.to_uppercase(),
+                    epc: t.epc.to_ascii_lowercase(),
                     estimate_m: Some(p.position_m),
                     truth_m: q,
                     error_m: Some(e),
@@ -138,7 +138,7 @@ pub fn evaluate_positions(
                 }
             }
             None => TagOutcome {
-                epc: t.epc.to_uppercase(),
+                epc: t.epc.to_ascii_lowercase(),
                 estimate_m: None,
                 truth_m: q,
                 error_m: None,

@@ -38,7 +38,7 @@ use super::EvalSettings;
 /// One trial: a segment of N samples of one tag.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Segment {
-    /// The tag, upper-case hex.
+    /// The tag, lower-case hex.
     pub epc: String,
     /// The decision's time, UTC ns.
     pub t_utc_ns: i64,

@@ -9,11 +9,11 @@ use crate::sim::truth::{FrameTruth, ObjectTruth, TagTruth, TRUTH_FORMAT_VERSION}
 
 const T0: i64 = 1_700_000_000_000_000_000;
 const DT: i64 = 33_333_333;
-const A: &str = "E28011700000020A00000001";
-const B: &str = "E28011700000020A00000002";
-const C: &str = "E28011700000020B00000001";
-const D: &str = "E28011700000020A00000003";
-const E: &str = "E28011700000020B00000002";
+const A: &str = "e28011700000020a00000001";
+const B: &str = "e28011700000020a00000002";
+const C: &str = "e28011700000020b00000001";
+const D: &str = "e28011700000020a00000003";
+const E: &str = "e28011700000020b00000002";
 /// Object 1's truth box, `[x0, y0, x1, y1]`.
 const BOX_A: [f64; 4] = [100.0, 100.0, 200.0, 150.0];
 const BOX_B: [f64; 4] = [300.0, 300.0, 400.0, 350.0];
@@ -484,7 +484,7 @@ fn a_decided_epc_the_truth_does_not_know_is_a_negative() {
     results.extend(track(0, stranger, &frames, 5, |_| 0.95, |_| xywh(BOX_A)));
     let r = evaluate(&truth, &results, &settings(5));
     assert_eq!(
-        tag(&r, &stranger.to_ascii_uppercase()).truth,
+        tag(&r, &stranger.to_ascii_lowercase()).truth,
         TagClass::NotInTruth
     );
     assert_eq!(r.segments.negative, 2);
@@ -527,6 +527,7 @@ fn the_report_has_the_issue_s_keys() {
         "method",
         "tpr_at_fpr_0_1",
         "localization_error",
+        "operating_point",
         "roc",
         "frames",
         "tags",
@@ -593,4 +594,42 @@ fn centre_choices_without_a_proposal_count_as_wrong_outputs() {
     assert_eq!(r.localization_errors[1], 0.0);
     // Still one run: trials at 4 and 9.
     assert_eq!(tag(&r, A).segments, 2);
+}
+
+#[test]
+fn the_operating_point_is_the_published_flags_against_the_truth_hand_counted() {
+    let truth = conveyor_like();
+    let frames: Vec<usize> = (0..25).collect();
+    // A (inside the ROI throughout): decisions at k = 4..=24, flagged in (Γ̄ 0.9 > 0.5) for
+    // k < 14: 10 of 21. B (outside): flagged for k < 10: 6 of 21. C (no box): never.
+    let mut results = track(
+        0,
+        A,
+        &frames,
+        5,
+        |k| if k < 14 { 0.9 } else { 0.4 },
+        |_| xywh(BOX_A),
+    );
+    results.extend(track(
+        0,
+        B,
+        &frames,
+        5,
+        |k| if k < 10 { 0.6 } else { 0.4 },
+        |_| xywh(BOX_B),
+    ));
+    results.extend(track(0, C, &frames, 5, |_| 0.3, |_| xywh(BOX_B)));
+    let s = EvalSettings {
+        delta_roi: Some(0.5),
+        ..settings(5)
+    };
+    let p = evaluate(&truth, &results, &s).operating_point;
+    assert_eq!(p.delta_roi, Some(0.5));
+    assert_eq!((p.identities, p.positives), (63, 21));
+    assert_eq!(p.tpr, Some(10.0 / 21.0));
+    assert_eq!(p.fpr, Some(6.0 / 42.0));
+    assert_eq!(p.precision, Some(10.0 / 16.0));
+    // Nothing published: nothing scored, no rate.
+    let none = evaluate(&truth, &[], &s).operating_point;
+    assert_eq!((none.identities, none.tpr, none.precision), (0, None, None));
 }

@@ -55,12 +55,12 @@ impl<'a> TruthIndex<'a> {
         let carriers = truth
             .tags
             .iter()
-            .map(|t| (t.epc.to_ascii_uppercase(), t.carrier))
+            .map(|t| (t.epc.to_ascii_lowercase(), t.carrier))
             .collect();
         let mut in_roi_somewhere: HashMap<String, bool> = HashMap::new();
         for o in truth.frames.iter().flat_map(|f| &f.objects) {
             for e in &o.epcs {
-                *in_roi_somewhere.entry(e.to_ascii_uppercase()).or_default() |= o.in_roi;
+                *in_roi_somewhere.entry(e.to_ascii_lowercase()).or_default() |= o.in_roi;
             }
         }
         Self {
@@ -103,7 +103,7 @@ impl<'a> TruthIndex<'a> {
 
     /// What the tag `epc` is over the session.
     pub fn class(&self, epc: &str) -> TagClass {
-        let key = epc.to_ascii_uppercase();
+        let key = epc.to_ascii_lowercase();
         match self.carriers.get(&key) {
             Some(Carrier::FalsePositive(_)) => TagClass::FalsePositive,
             Some(Carrier::Board(_)) => TagClass::Board,
@@ -124,7 +124,7 @@ impl<'a> TruthIndex<'a> {
         }
     }
 
-    /// Every EPC the truth knows (its tags and the frames' objects), upper case, sorted.
+    /// Every EPC the truth knows (its tags and the frames' objects), lower case, sorted.
     pub fn epcs(&self) -> Vec<String> {
         let mut v: Vec<String> = self
             .carriers

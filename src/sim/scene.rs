@@ -1158,7 +1158,7 @@ impl Check {
             );
             return;
         }
-        let norm = epc.to_ascii_uppercase();
+        let norm = epc.to_ascii_lowercase();
         if let Some(first) = self.epcs.get(&norm) {
             let msg = format!("duplicate EPC {norm}, first used at {first}");
             self.push(key, msg);
@@ -2015,7 +2015,7 @@ pub enum Carrier {
 /// A tag at one instant.
 #[derive(Debug, Clone, PartialEq)]
 pub struct TagState {
-    /// EPC, upper-case hex.
+    /// EPC, lower-case hex.
     pub epc: String,
     /// Tag type.
     pub kind: TagKind,
@@ -2040,7 +2040,7 @@ pub struct TagState {
 pub struct ArrayState {
     /// The object carrying it.
     pub object_id: u32,
-    /// Its two EPCs (upper-case hex), in array order.
+    /// Its two EPCs (lower-case hex), in array order.
     pub epcs: [String; 2],
     /// Array centre, world frame, metres.
     pub center_m: Point3<f64>,
@@ -2301,7 +2301,7 @@ impl Scene {
                                 normal: Vector3<f64>| {
                 let position_m = pose * local;
                 tags.push(TagState {
-                    epc: epc.to_ascii_uppercase(),
+                    epc: epc.to_ascii_lowercase(),
                     kind,
                     carrier: Carrier::Object(obj.id),
                     present,
@@ -2340,7 +2340,7 @@ impl Scene {
                     array_angles_deg(&(array_pose.inverse() * antenna).coords);
                 arrays.push(ArrayState {
                     object_id: obj.id,
-                    epcs: [e0.to_ascii_uppercase(), e1.to_ascii_uppercase()],
+                    epcs: [e0.to_ascii_lowercase(), e1.to_ascii_lowercase()],
                     center_m,
                     pose: array_pose,
                     azimuth_deg,
@@ -2362,7 +2362,7 @@ impl Scene {
                 );
                 let position_m = pose * local;
                 tags.push(TagState {
-                    epc: t.epc.to_ascii_uppercase(),
+                    epc: t.epc.to_ascii_lowercase(),
                     kind: t.kind,
                     carrier: Carrier::Board(b.id),
                     present: true,
@@ -2393,7 +2393,7 @@ impl Scene {
             };
             let position_m = Point3::from(pos);
             tags.push(TagState {
-                epc: f.epc.to_ascii_uppercase(),
+                epc: f.epc.to_ascii_lowercase(),
                 kind: f.kind,
                 carrier: Carrier::FalsePositive(i),
                 present: true,

@@ -61,7 +61,7 @@ pub struct FrameTruth {
 pub struct ObjectTruth {
     /// Object id.
     pub id: u32,
-    /// EPCs of its tags and array, upper-case hex.
+    /// EPCs of its tags and array, lower-case hex.
     pub epcs: Vec<String>,
     /// `[x0, y0, x1, y1]` pixels: the bounding rectangle of the projected cuboid corners in
     /// front of the camera, clipped to the image; `None` when none of it is in the image.
@@ -76,7 +76,7 @@ pub struct ObjectTruth {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct TagTruth {
-    /// EPC, upper-case hex.
+    /// EPC, lower-case hex.
     pub epc: String,
     /// Tag type.
     pub kind: TagKind,
@@ -210,7 +210,7 @@ impl Truth {
         let mut tags: Vec<TagTruth> = Vec::new();
         let mut arrays: Vec<ArrayTruth> = Vec::new();
         let mut camera_path = Vec::with_capacity(frame_times_utc_ns.len());
-        // EPCs per object, from the scene (upper-case, as the state reports them).
+        // EPCs per object, from the scene (lower-case, as the state reports them).
         let object_epcs: Vec<Vec<String>> = scene
             .objects
             .iter()
@@ -223,7 +223,7 @@ impl Truth {
                             .iter()
                             .flat_map(|a| a.epcs.iter().map(String::as_str)),
                     )
-                    .map(str::to_ascii_uppercase)
+                    .map(str::to_ascii_lowercase)
                     .collect()
             })
             .collect();

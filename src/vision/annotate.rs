@@ -152,9 +152,9 @@ pub struct Overlay {
     pub trail: Vec<[f32; 2]>,
 }
 
-/// The EPC's label: its last `digits` hex digits, upper case (all of them when it is shorter).
+/// The EPC's label: its last `digits` hex digits, lower case as every stream and file writes EPCs (all of them when it is shorter).
 pub fn short_label(epc: &Epc, digits: usize) -> String {
-    let hex = epc.to_hex().to_ascii_uppercase();
+    let hex = epc.to_hex().to_ascii_lowercase();
     let from = hex.len().saturating_sub(digits);
     hex.get(from..).unwrap_or(&hex).to_owned()
 }
@@ -783,8 +783,8 @@ mod tests {
         assert_eq!(a.trail.first(), Some(&[110.0, 120.0]));
         assert_eq!(a.trail.last(), Some(&[400.0, 120.0]));
         // Six digits ("000001") do not tell the box tag from the false positive.
-        assert_eq!(a.label, "A00000001 0.998");
-        assert_eq!(shown[1].label, "B00000001 0.912");
+        assert_eq!(a.label, "a00000001 0.998");
+        assert_eq!(shown[1].label, "b00000001 0.912");
         // A decision without a proposal has no box to draw.
         assert_eq!(shown[1].bbox, None);
         assert_eq!(label_digits([&epc(A)]), LABEL_DIGITS);

@@ -339,15 +339,15 @@ pub fn extra_false_positive(i: usize) -> FalsePositiveTag {
 pub fn scene_epcs(s: &Scene) -> Vec<String> {
     let mut v: Vec<String> = Vec::new();
     for o in &s.objects {
-        v.extend(o.tags.iter().map(|t| t.epc.to_ascii_uppercase()));
+        v.extend(o.tags.iter().map(|t| t.epc.to_ascii_lowercase()));
         if let Some(a) = &o.array {
-            v.extend(a.epcs.iter().map(|e| e.to_ascii_uppercase()));
+            v.extend(a.epcs.iter().map(|e| e.to_ascii_lowercase()));
         }
     }
     v.extend(
         s.false_positive_tags
             .iter()
-            .map(|t| t.epc.to_ascii_uppercase()),
+            .map(|t| t.epc.to_ascii_lowercase()),
     );
     v
 }
