@@ -213,7 +213,7 @@ fn jbox(b: &PixelBox) -> Value {
 fn expected(r: &TaskResult, sequence: u64) -> Value {
     match r {
         TaskResult::Read(s) => json!({
-            "service": "reads", "layout_version": 1, "sequence": sequence, "task": s.task,
+            "service": "reads", "layout_version": payload::LAYOUT_VERSION, "sequence": sequence, "task": s.task,
             "utc_ns": s.utc_ns, "epc": hex(&s.read.epc), "antenna": s.read.antenna,
             "channel_index": s.read.channel_index, "frequency_hz": s.read.frequency_hz,
             "phase_rad": s.read.phase_rad, "rssi_dbm": s.read.rssi_dbm,
@@ -221,7 +221,7 @@ fn expected(r: &TaskResult, sequence: u64) -> Value {
             "rospec_id": s.read.rospec_id, "tag_seen_count": s.read.tag_seen_count,
         }),
         TaskResult::Identity(i) => json!({
-            "service": "identities", "layout_version": 1, "sequence": sequence, "task": i.task,
+            "service": "identities", "layout_version": payload::LAYOUT_VERSION, "sequence": sequence, "task": i.task,
             "utc_ns": i.utc_ns, "epc": hex(&i.epc), "in_roi": i.in_roi, "score": i.score,
             "bbox": jbox(&i.bbox),
         }),
@@ -232,19 +232,19 @@ fn expected(r: &TaskResult, sequence: u64) -> Value {
                 .map(|p| json!({"utc_ns": p.utc_ns, "position_m": p.position_m, "bbox": jbox(&p.bbox)}))
                 .collect();
             json!({
-                "service": "trajectories", "layout_version": 1, "sequence": sequence,
+                "service": "trajectories", "layout_version": payload::LAYOUT_VERSION, "sequence": sequence,
                 "task": t.task, "utc_ns": t.utc_ns, "epc": hex(&t.epc), "dropped_points": keep,
                 "points": points,
             })
         }
         TaskResult::Position(p) => json!({
-            "service": "positions", "layout_version": 1, "sequence": sequence, "task": p.task,
+            "service": "positions", "layout_version": payload::LAYOUT_VERSION, "sequence": sequence, "task": p.task,
             "utc_ns": p.utc_ns, "epc": hex(&p.epc), "position_m": p.position_m, "hdop": p.hdop,
             "scale": p.scale, "array_index": p.array_index, "arrays": p.arrays,
             "family": p.family.name(),
         }),
         TaskResult::Orientation(o) => json!({
-            "service": "orientations", "layout_version": 1, "sequence": sequence,
+            "service": "orientations", "layout_version": payload::LAYOUT_VERSION, "sequence": sequence,
             "task": o.task, "utc_ns": o.utc_ns, "epc_a": hex(&o.epc_a), "epc_b": hex(&o.epc_b),
             "azimuth_rad": o.azimuth_rad, "elevation_rad": o.elevation_rad,
             "confidence": o.confidence,
@@ -262,11 +262,17 @@ fn expected_status(s: &Status, sequence: u64) -> Value {
                 "state": serde_json::to_value(t.state).expect("state"),
                 "samples": t.samples, "lag_drops": t.lag_drops, "results": t.results,
                 "restarts": t.restarts,
+                "self_calibration": t.self_calibration.map(|c| json!({
+                    "state": c.state.name(), "channels_ready": c.channels_ready,
+                    "channels": c.channels, "samples": c.samples,
+                    "residual_rad": c.residual_rms_rad,
+                    "loaded_residual_rad": c.loaded_residual_rms_rad, "applied": c.applied,
+                })),
             })
         })
         .collect();
     json!({
-        "service": "status", "layout_version": 1, "sequence": sequence, "task": 65535,
+        "service": "status", "layout_version": payload::LAYOUT_VERSION, "sequence": sequence, "task": 65535,
         "utc_ns": s.utc_ns, "uptime_ns": s.uptime_ns, "clock_offset_ns": s.clock_offset_ns,
         "frames_per_s": s.frames_per_s, "reads_per_s": s.reads_per_s,
         "reader_connected": s.reader_connected, "camera_up": s.camera_up,
@@ -399,7 +405,7 @@ fn every_result_kind_reaches_a_rust_subscriber_field_for_field() {
             p.header.task,
             p.header.sequence
         ),
-        (1, 1, 0, 0)
+        (payload::LAYOUT_VERSION, 1, 0, 0)
     );
     assert_eq!(p.header.utc_ns, 1_765_000_000_123_456_789);
     assert_eq!(p.epc.len, 12);

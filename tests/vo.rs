@@ -18,6 +18,17 @@ use tagsight::vision::vo::align::score_path;
 use tagsight::vision::vo::features::{ExtractorConfig, FeatureExtractor};
 use tagsight::vision::vo::{LostReason, TrackingState, VisualOdometry, VoConfig};
 
+/// One thread for OpenCV and for apex-solver's rayon pool, before either starts one: the
+/// bundle adjustment's sums then come in one order and the run is the same on every machine
+/// and load (with threads, a CI run under load once lost track at frame 86 of 90).
+fn single_threaded() {
+    static ONCE: std::sync::Once = std::sync::Once::new();
+    ONCE.call_once(|| {
+        std::env::set_var("RAYON_NUM_THREADS", "1");
+        opencv::core::set_num_threads(1).expect("cv::setNumThreads");
+    });
+}
+
 fn calibrated(scene: &Scene) -> CameraIntrinsics {
     let camera = scene.state_at(0.0).world_snapshot(scene).camera;
     let views = camera_views(&camera, scene.noise.image_sigma_dn, 1).unwrap();
@@ -56,6 +67,7 @@ fn render(scene: &Scene, seconds: f64) -> (Vec<i64>, Vec<Mat>) {
 
 #[test]
 fn vo_recovers_the_rendered_cart_path_up_to_scale() {
+    single_threaded();
     let scene = Scene::shipped("cart").unwrap();
     let intrinsics = calibrated(&scene);
     let (times, frames) = render(&scene, 3.0);
@@ -135,6 +147,7 @@ fn noise_image(seed: u64) -> Mat {
 
 #[test]
 fn bad_input_is_lost_with_a_reason_and_never_a_nan_pose() {
+    single_threaded();
     let mut vo = VisualOdometry::new(intrinsics_640(), VoConfig::default()).unwrap();
     // A blank frame: no features.
     let blank = Mat::new_rows_cols_with_default(480, 640, CV_8UC3, Scalar::all(128.0)).unwrap();
