@@ -87,6 +87,9 @@ fn vo_recovers_the_rendered_cart_path_up_to_scale() {
     for (i, (t, f)) in times.iter().zip(&frames).enumerate() {
         let out = vo.process(f, *t);
         assert_eq!(out.utc_ns, *t);
+        if out.state != TrackingState::Tracking || out.map_id != 1 {
+            eprintln!("frame {i}: map {} {:?}", out.map_id, out.state);
+        }
         if let Some(p) = out.pose {
             assert!(p.position.iter().all(|v| v.is_finite()));
             assert_eq!(out.state, TrackingState::Tracking);

@@ -65,6 +65,12 @@ pub struct FamilyExperimentArgs {
     /// A Markdown file to splice the table into (between the family marks).
     #[arg(long, value_name = "FILE")]
     pub doc: Option<PathBuf>,
+    /// Diagnosis only: give the tasks the antennas' true positions (the simulator's, in the
+    /// belt frame of the shipped calibration) instead of the installer's tape, to tell how much
+    /// of the shortfall is the antenna calibration's. No site has this; the figures made with
+    /// it are not a site's and are never spliced into a document.
+    #[arg(long, conflicts_with = "doc")]
+    pub oracle_antennas: bool,
 }
 
 /// The methods compared: ours and the thesis'.
@@ -285,12 +291,32 @@ pub fn run(a: &FamilyExperimentArgs) -> Result<(), CliError> {
             format!("Made by `tagsight experiment family` for session {name} from a simulated");
         write_antenna_measurements(&scene, &placement, seed ^ 0xA11C_E5ED, &made_by, &meas)?;
         let antennas = cal.join("antennas.toml");
-        super::calibrate_rf::antennas(&AntennasArgs {
-            measurements: meas,
-            example: true,
-            note: vec![made_by],
-            out: antennas.clone(),
-        })?;
+        if a.oracle_antennas {
+            let entries = scene
+                .reader
+                .antennas
+                .iter()
+                .map(|ant| {
+                    let p =
+                        placement.inverse_transform_point(&nalgebra::Point3::from(ant.position_m));
+                    crate::fusion::focus::calibration::AntennaEntry {
+                        port: ant.port,
+                        position_m: [p.x, p.y, p.z],
+                        residual_rms_m: None,
+                    }
+                })
+                .collect();
+            crate::fusion::focus::calibration::AntennaFile::new(entries)
+                .save(&antennas)
+                .map_err(err)?;
+        } else {
+            super::calibrate_rf::antennas(&AntennasArgs {
+                measurements: meas,
+                example: true,
+                note: vec![made_by],
+                out: antennas.clone(),
+            })?;
+        }
         let (task_cfg, shipped) = config_for(&cfg, &scene, &antennas)?;
         shipped_delta = shipped;
         tracing::info!(session = %name, "replaying through the focus tasks");

@@ -180,6 +180,9 @@ pub struct VoConfig {
     pub kf_search_px: f64,
     /// Bundle adjustment.
     pub ba: BaConfig,
+    /// Frames in a row the tracker may fail (keeping its map and predicting with the motion
+    /// model) before it drops the map and initialises anew; 0: drop at the first failure.
+    pub max_lost_frames: u32,
 }
 
 impl Default for VoConfig {
@@ -204,6 +207,9 @@ impl Default for VoConfig {
             kf_tracked_ratio: 0.75,
             kf_search_px: 150.0,
             ba: BaConfig::default(),
+            // Assumed: a fifth of a second at 30 fps; one bad frame (a RANSAC draw that finds
+            // nothing, a blur) should not cost the map.
+            max_lost_frames: 5,
         }
     }
 }
@@ -262,6 +268,8 @@ pub struct VisualOdometry {
     next_kf: u64,
     frame_no: u64,
     map_id: u32,
+    /// Tracking failures in a row (reset by a tracked frame).
+    lost_in_a_row: u32,
 }
 
 fn lost(reason: LostReason) -> TrackingState {
@@ -295,6 +303,7 @@ impl VisualOdometry {
             next_point: 0,
             next_kf: 0,
             frame_no: 0,
+            lost_in_a_row: 0,
             map_id: 0,
         })
     }
@@ -372,6 +381,15 @@ impl VisualOdometry {
 
     /// After a loss: drop the map; the next usable frame becomes a new reference.
     fn on_loss(&mut self) {
+        if let Phase::Tracking { last, velocity, .. } = &mut self.phase {
+            self.lost_in_a_row += 1;
+            if self.lost_in_a_row <= self.config.max_lost_frames {
+                // Keep the map; the next frame is predicted one more step ahead.
+                *last = velocity.compose(last);
+                return;
+            }
+        }
+        self.lost_in_a_row = 0;
         if matches!(self.phase, Phase::Tracking { .. }) {
             self.points.clear();
             self.keyframes.clear();
@@ -487,6 +505,7 @@ impl VisualOdometry {
         let pose = self.keyframes[1].pose;
         let tracked = self.keyframes[1].points.iter().flatten().count();
         out.state = TrackingState::Tracking;
+        self.lost_in_a_row = 0;
         out.pose = Some(to_vo_pose(&pose));
         out.tracked = tracked;
         out.keyframe = true;
@@ -645,7 +664,7 @@ impl VisualOdometry {
         let k = cv_k(&self.cam).map_err(|_| fail(0))?;
         let (mut rvec, mut tvec) = pose_to_cv(guess).map_err(|_| fail(0))?;
         let mut inl = CvVector::<i32>::new();
-        let ok = calib3d::solve_pnp_ransac(
+        let mut ok = calib3d::solve_pnp_ransac(
             &obj,
             &img,
             &k,
@@ -661,6 +680,26 @@ impl VisualOdometry {
         )
         .unwrap_or(false);
         if !ok || inl.len() < self.config.min_inliers {
+            // Once more without the motion model's guess and with three times the draws: a
+            // failed draw from a poor guess should not lose the frame.
+            inl.clear();
+            ok = calib3d::solve_pnp_ransac(
+                &obj,
+                &img,
+                &k,
+                &core::no_array(),
+                &mut rvec,
+                &mut tvec,
+                false,
+                300,
+                self.config.pnp_reproj_px as f32,
+                0.99,
+                &mut inl,
+                calib3d::SOLVEPNP_EPNP,
+            )
+            .unwrap_or(false);
+        }
+        if !ok || inl.len() < self.config.min_inliers {
             return Err(fail(if ok { inl.len() } else { 0 }));
         }
         let inliers: Vec<(usize, u64)> = inl
@@ -672,9 +711,19 @@ impl VisualOdometry {
             })
             .collect();
         let pose = cv_to_pose(&rvec, &tvec).ok_or(LostReason::NonFinite)?;
-        self.refine(current, &inliers, &pose)
-            .filter(|r| r.1.len() >= self.config.min_inliers)
-            .ok_or(fail(inliers.len()))
+        // The refinement is kept when it explains at least as many matches as RANSAC's pose;
+        // LM can slide into another minimum from a good start (a CI run lost track with 258
+        // RANSAC inliers that way), and then RANSAC's own pose is the better answer.
+        let unrefined = self.within_threshold(current, &inliers, &pose);
+        let best = match self.refine(current, &inliers, &pose) {
+            Some(r) if r.1.len() >= unrefined.len() => r,
+            _ => (pose, unrefined),
+        };
+        if best.1.len() >= self.config.min_inliers {
+            Ok(best)
+        } else {
+            Err(fail(best.1.len()))
+        }
     }
 
     /// Levenberg-Marquardt pose refinement (`solvePnPRefineLM`) over `matches` from `start`;
@@ -704,20 +753,33 @@ impl VisualOdometry {
         )
         .ok()?;
         let pose = cv_to_pose(&rvec, &tvec)?;
+        let keep = self.within_threshold(current, matches, &pose);
+        Some((pose, keep))
+    }
+
+    /// The matches whose map point reprojects within the PnP threshold at `pose`.
+    fn within_threshold(
+        &self,
+        current: &Features,
+        matches: &[(usize, u64)],
+        pose: &Pose,
+    ) -> Vec<(usize, u64)> {
         let max_sq = self.config.pnp_reproj_px.powi(2);
-        let keep: Vec<(usize, u64)> = matches
+        matches
             .iter()
             .filter(|(f, id)| {
                 self.points
                     .get(id)
                     .and_then(|p| {
-                        geometry::reprojection_sq(&self.cam, &pose, &p.x, &current.ideal[*f])
+                        current
+                            .ideal
+                            .get(*f)
+                            .and_then(|q| geometry::reprojection_sq(&self.cam, pose, &p.x, q))
                     })
                     .is_some_and(|e| e <= max_sq)
             })
             .copied()
-            .collect();
-        Some((pose, keep))
+            .collect()
     }
 
     fn correspondences(
