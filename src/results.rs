@@ -147,6 +147,30 @@ pub struct Orientation {
     pub confidence: f64,
 }
 
+/// A tag entered or left the ROI, once per pass of its object (RF-Focus, our event layer over
+/// Eq. 3.41's decisions: [`crate::fusion::focus::events`]).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct RoiEvent {
+    /// The task that published it.
+    pub task: TaskId,
+    /// The deciding frame (entered) or the last frame inside (left).
+    pub utc_ns: Timestamp,
+    /// The tag.
+    pub epc: Epc,
+    /// Entered or left.
+    pub kind: RoiEventKind,
+    /// The pass, numbered from 1 per task; an entered and its left share it.
+    pub pass: u32,
+    /// The object's point on the belt plane (world frame, m).
+    pub position_m: [f64; 3],
+    /// Γ̄ of the deciding decision (entered) or the mean over the pass inside (left).
+    pub confidence: f64,
+    /// Decisions inside the ROI behind it.
+    pub decisions: u32,
+}
+
+pub use crate::fusion::focus::events::RoiEventKind;
+
 /// Any one result, as a task actor hands it to the publisher.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 #[serde(tag = "kind", rename_all = "snake_case")]
@@ -161,6 +185,8 @@ pub enum TaskResult {
     Position(Position),
     /// From `orien3d`.
     Orientation(Orientation),
+    /// From `focus`.
+    RoiEvent(RoiEvent),
 }
 
 /// How a task is doing.

@@ -24,7 +24,8 @@ const RETRY_OPEN: Duration = Duration::from_millis(100);
 /// Arguments of `tagsight subscribe`.
 #[derive(Debug, Clone, clap::Args)]
 pub struct SubscribeArgs {
-    /// The service: reads, identities, trajectories, positions, orientations or status.
+    /// The service: reads, identities, trajectories, positions, orientations, status or
+    /// roi_events.
     #[arg(value_parser = parse_service)]
     pub service: PayloadKind,
     /// The daemon's service prefix.
@@ -190,7 +191,9 @@ mod tests {
     fn service_names_parse_and_a_wrong_one_lists_the_choices() {
         assert_eq!(parse_service("status"), Ok(PayloadKind::Status));
         let e = parse_service("statuses").unwrap_err();
-        assert!(e.contains("reads, identities, trajectories, positions, orientations, status"));
+        assert!(e.contains(
+            "reads, identities, trajectories, positions, orientations, status, roi_events"
+        ));
     }
 
     #[test]

@@ -22,6 +22,7 @@ use crate::fusion::focus::calibration::self_calibration::{
     PhaseSample, SelfCalError, SelfCalParams, SelfCalReport, SelfCalState, SelfCalibration,
 };
 use crate::fusion::focus::calibration::{AntennaFile, AntennaFileError};
+use crate::fusion::focus::events::{DecisionPoint, PassEvent, RoiEventParams, RoiEvents};
 use crate::fusion::focus::observation::{Antenna, AntennaPair, Proposal, TagObservation};
 use crate::fusion::focus::offsets::{OffsetTableError, PhaseOffsetTable};
 use crate::fusion::focus::tracker::{
@@ -29,7 +30,8 @@ use crate::fusion::focus::tracker::{
 };
 use crate::model::{Epc, TagRead, Timestamp};
 use crate::results::{
-    Identity, PixelBox, SelfCalibrationHealth, TaskId, TaskResult, Trajectory, TrajectoryPoint,
+    Identity, PixelBox, RoiEvent, SelfCalibrationHealth, TaskId, TaskResult, Trajectory,
+    TrajectoryPoint,
 };
 use crate::sync::SyncedSample;
 use crate::vision::calibrate::{BeltCalibration, CalibrationError, CameraCalibration};
@@ -239,6 +241,8 @@ pub struct FocusTask {
     self_cal: Option<SelfCalRunner>,
     /// The counts of trackers replaced by the self-calibration.
     tracker_before: FocusCounters,
+    /// Once-per-pass ROI events from the decisions.
+    events: RoiEvents,
     // Scratch, reused per frame.
     by_epc: BTreeMap<Epc, Vec<TagRead>>,
 }
@@ -474,6 +478,7 @@ impl FocusTask {
             id,
             self_cal,
             tracker_before: FocusCounters::default(),
+            events: RoiEvents::new(RoiEventParams::default()),
             foreground: Foreground::new(ForegroundParams::default())?,
             proposer: Proposer::new(proposal_params(&params))?,
             tracker,
@@ -576,16 +581,48 @@ impl FocusTask {
 
     /// The second half of [`Task::on_sample`], the fusion side: the frame at `t` with its
     /// `inputs` into the [`FocusTracker`] (Eq. 3.6, 3.38–3.41), an [`Identity`] and a
-    /// [`Trajectory`] into `out` for every decision.
+    /// [`Trajectory`] into `out` for every decision, and the ROI events they make
+    /// ([`crate::fusion::focus::events`]).
     pub fn decide(&mut self, t: Timestamp, inputs: &FrameInputs, out: &mut Vec<TaskResult>) {
         let max_tags = self.tracker.params().max_tags;
+        let mut passed = Vec::new();
         for d in self.tracker.push_frame(t, &inputs.proposals, &inputs.tags) {
             self.publish(&d, out);
+            let position_m = d
+                .latest()
+                .and_then(|s| s.proposal)
+                .map(|p| [p.world.x, p.world.y, p.world.z]);
+            self.events.on_decision(
+                &DecisionPoint {
+                    epc: d.epc,
+                    t: d.t,
+                    in_roi: d.in_roi,
+                    score: d.score,
+                    position_m,
+                },
+                &mut passed,
+            );
             if let Some(sc) = &mut self.self_cal {
                 sc.offer(&d, &self.setup.antennas, max_tags);
             }
         }
+        self.publish_events(&passed, out);
         self.self_calibrate(t);
+    }
+
+    fn publish_events(&self, events: &[PassEvent], out: &mut Vec<TaskResult>) {
+        out.extend(events.iter().map(|e| {
+            TaskResult::RoiEvent(RoiEvent {
+                task: self.id,
+                utc_ns: e.utc_ns,
+                epc: e.epc,
+                kind: e.kind,
+                pass: e.pass,
+                position_m: e.position_m,
+                confidence: e.confidence,
+                decisions: e.decisions,
+            })
+        }));
     }
 
     /// The self-calibration's turn (when on and its interval has passed): a converged
@@ -705,10 +742,19 @@ impl Task for FocusTask {
         if let Some(inputs) = self.frame_inputs(sample) {
             self.decide(sample.utc_ns, &inputs, out);
         }
+        let mut ended = Vec::new();
+        self.events.on_time(sample.utc_ns, &mut ended);
+        self.publish_events(&ended, out);
         self.counters.tracker = self.tracker_before.plus(&self.tracker.counters());
         if let Ok(mut s) = self.shared.lock() {
             *s = self.counters;
         }
+    }
+
+    fn finish(&mut self, out: &mut Vec<TaskResult>) {
+        let mut ended = Vec::new();
+        self.events.finish(&mut ended);
+        self.publish_events(&ended, out);
     }
 
     fn reload(&mut self, new: &TaskConfig) -> Result<(), String> {

@@ -107,9 +107,11 @@ pub fn decisions_from_results(
             TaskResult::Read(r) if !wanted(r.task) => counts.other_tasks += 1,
             TaskResult::Position(p) if !wanted(p.task) => counts.other_tasks += 1,
             TaskResult::Orientation(o) if !wanted(o.task) => counts.other_tasks += 1,
-            TaskResult::Read(_) | TaskResult::Position(_) | TaskResult::Orientation(_) => {
-                counts.other_kinds += 1
-            }
+            TaskResult::RoiEvent(e) if !wanted(e.task) => counts.other_tasks += 1,
+            TaskResult::Read(_)
+            | TaskResult::Position(_)
+            | TaskResult::Orientation(_)
+            | TaskResult::RoiEvent(_) => counts.other_kinds += 1,
         }
     }
     let mut out: BTreeMap<String, Vec<DecisionRecord>> = BTreeMap::new();

@@ -1,7 +1,7 @@
 //! Publishing results over iceoryx2 shared memory (`shared/docs/DESIGN.md`, "Publishing"):
 //! one publish-subscribe service per result kind under a prefix (default `tagsight/`):
-//! `reads`, `identities`, `trajectories`, `positions`, `orientations`, `status`. Implements no
-//! thesis equation; it carries what the tasks computed.
+//! `reads`, `identities`, `trajectories`, `positions`, `orientations`, `status`, `roi_events`.
+//! Implements no thesis equation; it carries what the tasks computed.
 //!
 //! - [`payload`]: the `#[repr(C)]` payloads and the plain conversions to and from
 //!   [`crate::results`] (and to the JSON lines `tagsight subscribe` prints).

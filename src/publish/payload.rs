@@ -23,8 +23,9 @@ use serde_json::{json, Map, Value};
 use crate::fusion::focus::calibration::self_calibration::SelfCalState;
 use crate::model::{Epc, TagRead, Timestamp};
 use crate::results::{
-    Identity, Orientation, PixelBox, Position, PositionFamily, SelfCalibrationHealth, Status,
-    SyncedRead, TaskHealth, TaskId, TaskResult, TaskState, Trajectory, TrajectoryPoint,
+    Identity, Orientation, PixelBox, Position, PositionFamily, RoiEvent, RoiEventKind,
+    SelfCalibrationHealth, Status, SyncedRead, TaskHealth, TaskId, TaskResult, TaskState,
+    Trajectory, TrajectoryPoint,
 };
 
 /// Version of every payload layout in this file. Bumped on any change of a payload's bytes;
@@ -66,17 +67,20 @@ pub enum PayloadKind {
     Orientation = 5,
     /// [`StatusPayload`], service `status`.
     Status = 6,
+    /// [`RoiEventPayload`], service `roi_events`.
+    RoiEvent = 7,
 }
 
 impl PayloadKind {
     /// Every kind, in number order.
-    pub const ALL: [PayloadKind; 6] = [
+    pub const ALL: [PayloadKind; 7] = [
         PayloadKind::Read,
         PayloadKind::Identity,
         PayloadKind::Trajectory,
         PayloadKind::Position,
         PayloadKind::Orientation,
         PayloadKind::Status,
+        PayloadKind::RoiEvent,
     ];
 
     /// The service name without prefix (`reads`, `identities`, ...).
@@ -88,6 +92,7 @@ impl PayloadKind {
             PayloadKind::Position => "positions",
             PayloadKind::Orientation => "orientations",
             PayloadKind::Status => "status",
+            PayloadKind::RoiEvent => "roi_events",
         }
     }
 
@@ -109,6 +114,7 @@ impl PayloadKind {
                 PayloadKind::Position => <PositionPayload as Z>::type_name(),
                 PayloadKind::Orientation => <OrientationPayload as Z>::type_name(),
                 PayloadKind::Status => <StatusPayload as Z>::type_name(),
+                PayloadKind::RoiEvent => <RoiEventPayload as Z>::type_name(),
             }
         }
     }
@@ -322,6 +328,37 @@ fn family_code(f: PositionFamily) -> u8 {
         PositionFamily::Determined => 0,
         PositionFamily::Mirror => 1,
         PositionFamily::Circle => 2,
+    }
+}
+
+/// Service `roi_events`: a tag entered or left the ROI, once per pass of its object
+/// (RF-Focus; [`crate::fusion::focus::events`]).
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[type_name("TagsightRoiEventV2")]
+#[repr(C)]
+pub struct RoiEventPayload {
+    /// `utc_ns`: the deciding frame (entered) or the last frame inside (left).
+    pub header: Header,
+    /// The tag.
+    pub epc: EpcBytes,
+    /// The object's point on the belt plane, world frame, metres: x, y, z.
+    pub position_m: [f64; 3],
+    /// Γ̄ of the deciding decision (entered) or its mean over the pass inside (left), 0..1.
+    pub confidence: f64,
+    /// The pass, from 1 per task; an entered and its left share it.
+    pub pass: u32,
+    /// Decisions inside the ROI behind it.
+    pub decisions: u32,
+    /// 1 entered, 2 left.
+    pub event: u8,
+    /// Zero.
+    pub reserved: [u8; 7],
+}
+
+fn event_code(k: RoiEventKind) -> u8 {
+    match k {
+        RoiEventKind::Entered => 1,
+        RoiEventKind::Left => 2,
     }
 }
 
@@ -555,6 +592,7 @@ const _: () = {
     assert!(s::<TrajectoryPayload>() == 24 + 64 + 4 + 4 + 48 * MAX_TRAJECTORY_POINTS);
     assert!(s::<PositionPayload>() == 24 + 64 + 24 + 8 + 8 + 4 + 4 + 1 + 7);
     assert!(s::<OrientationPayload>() == 24 + 64 + 64 + 3 * 8);
+    assert!(s::<RoiEventPayload>() == 24 + 64 + 24 + 8 + 4 + 4 + 1 + 7);
     assert!(s::<TaskHealthPayload>() == 2 + 1 + 1 + 1 + 1 + 2 + 4 * 8 + 2 + 2 + 4 + 3 * 8);
     assert!(s::<StatusPayload>() == 24 + 3 * 8 + 8 * MAX_ANTENNAS + 4 * 8 + 3 + 5 + 72 * MAX_TASKS);
     assert!(core::mem::align_of::<StatusPayload>() == 8);
@@ -631,6 +669,8 @@ pub enum Payload {
     Position(PositionPayload),
     /// For `orientations`.
     Orientation(OrientationPayload),
+    /// For `roi_events`.
+    RoiEvent(RoiEventPayload),
 }
 
 impl Payload {
@@ -642,6 +682,7 @@ impl Payload {
             Payload::Trajectory(_) => PayloadKind::Trajectory,
             Payload::Position(_) => PayloadKind::Position,
             Payload::Orientation(_) => PayloadKind::Orientation,
+            Payload::RoiEvent(_) => PayloadKind::RoiEvent,
         }
     }
 }
@@ -654,6 +695,7 @@ pub fn kind_of(r: &TaskResult) -> PayloadKind {
         TaskResult::Trajectory(_) => PayloadKind::Trajectory,
         TaskResult::Position(_) => PayloadKind::Position,
         TaskResult::Orientation(_) => PayloadKind::Orientation,
+        TaskResult::RoiEvent(_) => PayloadKind::RoiEvent,
     }
 }
 
@@ -847,6 +889,23 @@ pub fn encode_orientation(
     })
 }
 
+/// The `roi_events` payload.
+///
+/// # Errors
+/// [`EncodeError::NotFinite`] for a NaN/infinite coordinate or confidence.
+pub fn encode_roi_event(r: &RoiEvent, sequence: u64) -> Result<RoiEventPayload, EncodeError> {
+    Ok(RoiEventPayload {
+        header: header(PayloadKind::RoiEvent, r.task, sequence, r.utc_ns),
+        epc: epc_bytes(&r.epc),
+        position_m: position(&r.position_m, "position_m")?,
+        confidence: finite(r.confidence, || "confidence".into())?,
+        pass: r.pass,
+        decisions: r.decisions,
+        event: event_code(r.kind),
+        reserved: [0; 7],
+    })
+}
+
 /// The payload of any result, with `sequence` in its header.
 ///
 /// # Errors
@@ -858,6 +917,7 @@ pub fn encode(r: &TaskResult, sequence: u64) -> Result<Payload, EncodeError> {
         TaskResult::Trajectory(v) => Payload::Trajectory(encode_trajectory(v, sequence)?),
         TaskResult::Position(v) => Payload::Position(encode_position(v, sequence)?),
         TaskResult::Orientation(v) => Payload::Orientation(encode_orientation(v, sequence)?),
+        TaskResult::RoiEvent(v) => Payload::RoiEvent(encode_roi_event(v, sequence)?),
     })
 }
 
@@ -1159,6 +1219,38 @@ pub fn decode_position_payload(p: &PositionPayload) -> Result<(SampleInfo, Posit
     ))
 }
 
+/// A `roi_events` payload back as the event.
+///
+/// # Errors
+/// Any [`DecodeError`]: header, EPC length, non-finite floats, an undefined `event`.
+pub fn decode_roi_event_payload(
+    p: &RoiEventPayload,
+) -> Result<(SampleInfo, RoiEvent), DecodeError> {
+    let info = check_header(&p.header, PayloadKind::RoiEvent)?;
+    Ok((
+        info,
+        RoiEvent {
+            task: info.task,
+            utc_ns: info.utc_ns,
+            epc: decode_epc(&p.epc, "epc")?,
+            kind: match p.event {
+                1 => RoiEventKind::Entered,
+                2 => RoiEventKind::Left,
+                other => {
+                    return Err(DecodeError::Undefined {
+                        field: "event".into(),
+                        value: u64::from(other),
+                    })
+                }
+            },
+            pass: p.pass,
+            position_m: decode_position(&p.position_m, "position_m")?,
+            confidence: check_finite(p.confidence, || "confidence".into())?,
+            decisions: p.decisions,
+        },
+    ))
+}
+
 /// An `orientations` payload back as the orientation.
 ///
 /// # Errors
@@ -1369,6 +1461,23 @@ pub fn position_json(p: &PositionPayload) -> Result<Value, DecodeError> {
         json!({"epc": r.epc.to_hex(), "position_m": r.position_m, "hdop": r.hdop,
             "scale": r.scale, "array_index": r.array_index, "arrays": r.arrays,
             "family": r.family.name()}),
+    ))
+}
+
+/// A `roi_events` payload as one JSON object.
+///
+/// # Errors
+/// As [`decode_roi_event_payload`].
+pub fn roi_event_json(p: &RoiEventPayload) -> Result<Value, DecodeError> {
+    let (info, r) = decode_roi_event_payload(p)?;
+    let event = match r.kind {
+        RoiEventKind::Entered => "entered",
+        RoiEventKind::Left => "left",
+    };
+    Ok(extend(
+        json_header(&info),
+        json!({"epc": r.epc.to_hex(), "event": event, "pass": r.pass,
+            "position_m": r.position_m, "confidence": r.confidence, "decisions": r.decisions}),
     ))
 }
 
@@ -1705,6 +1814,39 @@ mod tests {
     }
 
     #[test]
+    fn roi_events_round_trip_and_an_undefined_event_is_refused() {
+        let e = RoiEvent {
+            task: 1,
+            utc_ns: 42,
+            epc: epc("e2801170000000000000000a"),
+            kind: RoiEventKind::Left,
+            pass: 17,
+            position_m: [0.25, -0.125, 0.0],
+            confidence: 0.9375,
+            decisions: 31,
+        };
+        let mut p = encode_roi_event(&e, 4).unwrap();
+        assert_eq!((p.event, p.header.kind), (2, 7));
+        assert_eq!(decode_roi_event_payload(&p).unwrap().1, e);
+        let v = roi_event_json(&p).unwrap();
+        assert_eq!(
+            (v["event"].as_str(), v["pass"].as_u64()),
+            (Some("left"), Some(17))
+        );
+        assert_eq!(v["service"], "roi_events");
+        p.event = 3;
+        assert!(matches!(
+            decode_roi_event_payload(&p).unwrap_err(),
+            DecodeError::Undefined { .. }
+        ));
+        let nan = RoiEvent {
+            confidence: f64::NAN,
+            ..e
+        };
+        assert!(encode_roi_event(&nan, 0).is_err());
+    }
+
+    #[test]
     fn status_round_trips_within_capacity() {
         let s = status(4, 4);
         let p = from_status(&s, 10).unwrap();
@@ -1833,8 +1975,9 @@ mod tests {
     #[test]
     fn services_and_type_names_are_distinct_and_versioned() {
         let mut names: Vec<&str> = PayloadKind::ALL.iter().map(|k| k.service()).collect();
+        names.sort_unstable();
         names.dedup();
-        assert_eq!(names.len(), 6);
+        assert_eq!(names.len(), 7);
         for k in PayloadKind::ALL {
             assert_eq!(PayloadKind::from_service(k.service()), Some(k));
             assert!(k.type_name().starts_with("Tagsight"));
@@ -2015,6 +2158,19 @@ mod doc_tests {
                 }
             ),
             layout!(
+                "TagsightRoiEventV2",
+                RoiEventPayload {
+                    header: "Header",
+                    epc: "Epc",
+                    position_m: "f64[3]",
+                    confidence: "f64",
+                    pass: "u32",
+                    decisions: "u32",
+                    event: "u8",
+                    reserved: "u8[7]",
+                }
+            ),
+            layout!(
                 "TagsightStatusV2",
                 StatusPayload {
                     header: "Header",
@@ -2151,6 +2307,11 @@ mod doc_tests {
                 PayloadKind::Status,
                 size_of::<StatusPayload>(),
                 align_of::<StatusPayload>(),
+            ),
+            (
+                PayloadKind::RoiEvent,
+                size_of::<RoiEventPayload>(),
+                align_of::<RoiEventPayload>(),
             ),
         ];
         for (k, size, align) in sizes {

@@ -117,7 +117,7 @@ pub(crate) fn open_or_create_service<T: Debug + ZeroCopySend + 'static>(
         })
 }
 
-/// An iceoryx2 node publishing the six tagsight services. `!Send`: create and use it on one
+/// An iceoryx2 node publishing the seven tagsight services. `!Send`: create and use it on one
 /// thread (or use [`super::PublisherThread`]).
 pub struct Publisher {
     reads: Port<payload::ReadPayload>,
@@ -126,6 +126,7 @@ pub struct Publisher {
     positions: Port<payload::PositionPayload>,
     orientations: Port<payload::OrientationPayload>,
     status: Port<payload::StatusPayload>,
+    roi_events: Port<payload::RoiEventPayload>,
     // Last: dropped after every port and service it created.
     node: Node<ipc::Service>,
 }
@@ -165,6 +166,7 @@ impl Publisher {
             positions: Port::open(&node, settings, PayloadKind::Position)?,
             orientations: Port::open(&node, settings, PayloadKind::Orientation)?,
             status: Port::open(&node, settings, PayloadKind::Status)?,
+            roi_events: Port::open(&node, settings, PayloadKind::RoiEvent)?,
             node,
         })
     }
@@ -184,6 +186,7 @@ impl Publisher {
             Payload::Trajectory(p) => self.trajectories.send(*p),
             Payload::Position(p) => self.positions.send(p),
             Payload::Orientation(p) => self.orientations.send(p),
+            Payload::RoiEvent(p) => self.roi_events.send(p),
         }
     }
 
@@ -207,6 +210,7 @@ impl Publisher {
         self.positions.update_connections();
         self.orientations.update_connections();
         self.status.update_connections();
+        self.roi_events.update_connections();
     }
 
     /// The sequence number the next sample of `kind` will carry.
@@ -218,11 +222,12 @@ impl Publisher {
             PayloadKind::Position => self.positions.sequence,
             PayloadKind::Orientation => self.orientations.sequence,
             PayloadKind::Status => self.status.sequence,
+            PayloadKind::RoiEvent => self.roi_events.sequence,
         }
     }
 
     /// The full service names, in [`PayloadKind::ALL`] order.
-    pub fn service_names(&self) -> [&str; 6] {
+    pub fn service_names(&self) -> [&str; 7] {
         [
             &self.reads.name,
             &self.identities.name,
@@ -230,6 +235,7 @@ impl Publisher {
             &self.positions.name,
             &self.orientations.name,
             &self.status.name,
+            &self.roi_events.name,
         ]
     }
 
@@ -246,6 +252,7 @@ impl Publisher {
             PayloadKind::Position => self.positions.rejected(error),
             PayloadKind::Orientation => self.orientations.rejected(error),
             PayloadKind::Status => self.status.rejected(error),
+            PayloadKind::RoiEvent => self.roi_events.rejected(error),
         }
     }
 }

@@ -97,6 +97,7 @@ enum Inner {
     Position(Sub<payload::PositionPayload>),
     Orientation(Sub<payload::OrientationPayload>),
     Status(Sub<payload::StatusPayload>),
+    RoiEvent(Sub<payload::RoiEventPayload>),
 }
 
 /// A subscriber to one tagsight service, of whichever kind.
@@ -161,6 +162,7 @@ impl AnySubscriber {
             PayloadKind::Position => Inner::Position(Sub::open(node, name, create)?),
             PayloadKind::Orientation => Inner::Orientation(Sub::open(node, name, create)?),
             PayloadKind::Status => Inner::Status(Sub::open(node, name, create)?),
+            PayloadKind::RoiEvent => Inner::RoiEvent(Sub::open(node, name, create)?),
         };
         Ok(Self {
             kind,
@@ -204,6 +206,7 @@ impl AnySubscriber {
             Inner::Position(s) => s.receive(n, |p| p.header.sequence, payload::position_json),
             Inner::Orientation(s) => s.receive(n, |p| p.header.sequence, payload::orientation_json),
             Inner::Status(s) => s.receive(n, |p| p.header.sequence, payload::status_json),
+            Inner::RoiEvent(s) => s.receive(n, |p| p.header.sequence, payload::roi_event_json),
         }
     }
 }

@@ -15,6 +15,7 @@
 //! | — | the scorer interface, method selection | [`scorer`] |
 //! | 3.39–3.41 | three-sample search, trajectory, Γ̄ against δ_ROI | [`search`] |
 //! | 3.38–3.41 over frames | per-tag state, decisions, counters | [`tracker`] |
+//! | — (ours) | once-per-pass ROI entered/left events from the decisions | [`events`] |
 //!
 //! The entry point for the task actor is [`FocusTracker`]; the calibration tools call
 //! [`calibration`]'s functions and write a [`PhaseOffsetTable`].
@@ -23,6 +24,7 @@ pub mod abs_cos;
 pub mod baselines;
 pub mod calibration;
 pub mod coherence;
+pub mod events;
 pub mod observation;
 pub mod offsets;
 pub mod phase;
