@@ -91,17 +91,22 @@ demo: deps
 	$$bin subscribe reads --prefix tagsight-demo/ --count 10 --timeout 60 > $$out/reads.jsonl & r=$$!; \
 	$$bin subscribe status --prefix tagsight-demo/ --count 5 --timeout 60 > $$out/status.jsonl & s=$$!; \
 	$$bin subscribe identities --prefix tagsight-demo/ --count 2000 --timeout 60 > $$out/identities.jsonl & i=$$!; \
-	trap 'kill $$r $$s $$i 2>/dev/null || true' EXIT; \
+	$$bin subscribe roi_events --prefix tagsight-demo/ --count 1000 --timeout 60 > $$out/roi_events.jsonl & e=$$!; \
+	trap 'kill $$r $$s $$i $$e 2>/dev/null || true' EXIT; \
 	sleep 0.5; \
 	echo "== the daemon (config/demo.toml) on the session at 2x real time; what it did:"; \
 	$$bin replay $$out/conveyor --config config/demo.toml --speed 2; \
-	wait $$r $$s || true; kill $$i 2>/dev/null || true; \
+	wait $$r $$s || true; kill $$i $$e 2>/dev/null || true; \
 	echo "== the first 10 reads a subscriber of tagsight-demo/reads received:"; cat $$out/reads.jsonl; \
 	echo "== the last status a subscriber of tagsight-demo/status received:"; tail -n 1 $$out/status.jsonl; \
 	echo "== RF-Focus identities a subscriber of tagsight-demo/identities received (first 5 in the ROI):"; \
 	grep '"in_roi":true' $$out/identities.jsonl | head -n 5 || true; \
+	echo "== ROI events a subscriber of tagsight-demo/roi_events received (first 6 of $$(wc -l < $$out/roi_events.jsonl)):"; \
+	head -n 6 $$out/roi_events.jsonl || true; \
 	echo "== the focus task judged against the simulator's truth.json (tagsight eval; plots in $$out/eval):"; \
-	$$bin eval $$out/conveyor --config config/demo.toml --out $$out/eval
+	$$bin eval $$out/conveyor --config config/demo.toml --out $$out/eval; \
+	echo "== its ROI events, one row per object pass, judged against the truth ($$out/eval/roi_events.txt):"; \
+	cat $$out/eval/roi_events.txt
 
 # The simulated calibration sessions are written here (a fixed path, so that the files' headers
 # are reproducible); the seed of the installer's errors.

@@ -136,6 +136,23 @@ class OrientationPayload(ctypes.Structure):
         return "TagsightOrientationV2"
 
 
+class RoiEventPayload(ctypes.Structure):
+    _fields_ = [
+        ("header", Header),
+        ("epc", Epc),
+        ("position_m", f64 * 3),
+        ("confidence", f64),
+        ("pass_", u32),
+        ("decisions", u32),
+        ("event", u8),
+        ("reserved", u8 * 7),
+    ]
+
+    @staticmethod
+    def type_name():
+        return "TagsightRoiEventV2"
+
+
 class TaskHealth(ctypes.Structure):
     _fields_ = [
         ("task", u16),
@@ -235,6 +252,14 @@ def orientation_fields(p):
             "confidence": p.confidence}
 
 
+def roi_event_fields(p):
+    if p.event not in (1, 2):
+        raise DecodeError(f"event is {p.event}, which this layout does not define")
+    return {"epc": epc_hex(p.epc, "epc"), "event": ("entered", "left")[p.event - 1],
+            "pass": p.pass_, "position_m": list(p.position_m), "confidence": p.confidence,
+            "decisions": p.decisions}
+
+
 TASK_KINDS = ["unknown", "reads", "focus", "mvo", "orien3d"]
 TASK_STATES = ["starting", "running", "waiting", "restarting", "stopped"]
 SELF_CAL_STATES = ["off", "collecting", "converging", "converged", "drifting", "not_converging"]
@@ -294,6 +319,7 @@ SERVICES = {
     "positions": (4, PositionPayload, position_fields),
     "orientations": (5, OrientationPayload, orientation_fields),
     "status": (6, StatusPayload, status_fields),
+    "roi_events": (7, RoiEventPayload, roi_event_fields),
 }
 
 

@@ -24,8 +24,8 @@ use tagsight::model::{Epc, TagRead};
 use tagsight::publish::payload::{self, PayloadKind};
 use tagsight::publish::{service_name, PublishError, PublishSettings, Publisher, PublisherThread};
 use tagsight::results::{
-    Identity, Orientation, PixelBox, Position, Status, SyncedRead, TaskHealth, TaskResult,
-    TaskState, Trajectory, TrajectoryPoint,
+    Identity, Orientation, PixelBox, Position, RoiEvent, RoiEventKind, Status, SyncedRead,
+    TaskHealth, TaskResult, TaskState, Trajectory, TrajectoryPoint,
 };
 
 /// Polls of at most this long, this many times, for anything awaited (about 30 s in all).
@@ -159,6 +159,19 @@ fn orientation() -> Orientation {
     }
 }
 
+fn roi_event() -> RoiEvent {
+    RoiEvent {
+        task: 1,
+        utc_ns: 1_765_000_000_500_000_000,
+        epc: epc("e2801160600002084e6d2b11"),
+        kind: RoiEventKind::Entered,
+        pass: 3,
+        position_m: [0.125, -0.0625, 0.0],
+        confidence: 0.96875,
+        decisions: 1,
+    }
+}
+
 fn status() -> Status {
     Status {
         utc_ns: 1_765_000_001_000_000_000,
@@ -249,6 +262,13 @@ fn expected(r: &TaskResult, sequence: u64) -> Value {
             "azimuth_rad": o.azimuth_rad, "elevation_rad": o.elevation_rad,
             "confidence": o.confidence,
         }),
+        TaskResult::RoiEvent(e) => json!({
+            "service": "roi_events", "layout_version": payload::LAYOUT_VERSION,
+            "sequence": sequence, "task": e.task, "utc_ns": e.utc_ns, "epc": hex(&e.epc),
+            "event": match e.kind { RoiEventKind::Entered => "entered", RoiEventKind::Left => "left" },
+            "pass": e.pass, "position_m": e.position_m, "confidence": e.confidence,
+            "decisions": e.decisions,
+        }),
     }
 }
 
@@ -291,6 +311,7 @@ fn one_of_each() -> Vec<TaskResult> {
         TaskResult::Trajectory(trajectory(100)),
         TaskResult::Position(position()),
         TaskResult::Orientation(orientation()),
+        TaskResult::RoiEvent(roi_event()),
     ]
 }
 
@@ -321,6 +342,7 @@ fn wait_for_subscribers(prefix: &str, kind: PayloadKind, n: usize) {
             PayloadKind::Position => count::<payload::PositionPayload>(&node, &name),
             PayloadKind::Orientation => count::<payload::OrientationPayload>(&node, &name),
             PayloadKind::Status => count::<payload::StatusPayload>(&node, &name),
+            PayloadKind::RoiEvent => count::<payload::RoiEventPayload>(&node, &name),
         };
         if c.is_some_and(|c| c >= n) {
             return;
@@ -386,6 +408,8 @@ fn every_result_kind_reaches_a_rust_subscriber_field_for_field() {
     let (_s5, oris) =
         subscribe::<payload::OrientationPayload>(&node, &prefix, PayloadKind::Orientation);
     let (_s6, stats) = subscribe::<payload::StatusPayload>(&node, &prefix, PayloadKind::Status);
+    let (_s7, events) =
+        subscribe::<payload::RoiEventPayload>(&node, &prefix, PayloadKind::RoiEvent);
 
     for r in one_of_each() {
         assert_eq!(handle.try_send(r), tagsight::publish::SendOutcome::Queued);
@@ -475,6 +499,13 @@ fn every_result_kind_reaches_a_rust_subscriber_field_for_field() {
         orientation()
     );
 
+    let p = next(&events);
+    assert_eq!((p.header.kind, p.event, p.pass, p.epc.len), (7, 1, 3, 12));
+    assert_eq!(
+        payload::decode_roi_event_payload(&p).expect("decode").1,
+        roi_event()
+    );
+
     let p = next(&stats);
     assert_eq!((p.header.kind, p.header.task), (6, u16::MAX));
     assert_eq!((p.antenna_count, p.task_count), (4, 2));
@@ -488,7 +519,7 @@ fn every_result_kind_reaches_a_rust_subscriber_field_for_field() {
 
     drop(handle);
     let stats = join.join().expect("publisher thread");
-    assert_eq!((stats.published, stats.rejected, stats.failed), (7, 0, 0));
+    assert_eq!((stats.published, stats.rejected, stats.failed), (8, 0, 0));
 }
 
 #[test]
@@ -714,13 +745,16 @@ fn no_iceoryx2_resources_of_the_prefix_remain_after_the_thread_ends() {
                     resource_ids::<payload::OrientationPayload>(&node, &prefix, k)
                 }
                 PayloadKind::Status => resource_ids::<payload::StatusPayload>(&node, &prefix, k),
+                PayloadKind::RoiEvent => {
+                    resource_ids::<payload::RoiEventPayload>(&node, &prefix, k)
+                }
             };
             ids.extend(found);
         }
         // While running, the services exist and every id names a file: the checks below can
         // fail.
         let names = services_named(&prefix);
-        assert_eq!(names.len(), 6, "{names:?}");
+        assert_eq!(names.len(), PayloadKind::ALL.len(), "{names:?}");
         assert!(names.contains(&format!("{prefix}trajectories")));
         for id in &ids {
             let one: HashSet<String> = [id.clone()].into();
@@ -851,8 +885,9 @@ fn the_python_example_reads_every_service_field_for_field() {
                 "positions",
                 "orientations",
                 "status",
+                "roi_events",
             ])
-            .args(["--prefix", &prefix, "--count", "7", "--timeout", "60"]),
+            .args(["--prefix", &prefix, "--count", "8", "--timeout", "60"]),
     );
     for k in PayloadKind::ALL {
         wait_for_subscribers(&prefix, k, 1);
@@ -864,7 +899,7 @@ fn the_python_example_reads_every_service_field_for_field() {
     handle.try_send(TaskResult::Read(read_sparse()));
     handle.try_send_status(status());
 
-    let got = by_service(py.json(7));
+    let got = by_service(py.json(8));
     py.exit_ok();
     let mut want = by_service(results.iter().map(|r| expected(r, 0)).collect());
     want.entry("reads".into())

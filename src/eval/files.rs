@@ -15,6 +15,8 @@ pub const REPORT_FILE: &str = "report.json";
 pub const ROC_PNG: &str = "roc.png";
 /// The localisation error CDF plot (Fig. 3.19).
 pub const ERROR_CDF_PNG: &str = "error_cdf.png";
+/// The ROI events table in the output directory.
+pub const ROI_EVENTS_FILE: &str = "roi_events.txt";
 
 /// Why the evaluation's files could not be read or written.
 #[derive(Debug, thiserror::Error)]
@@ -75,6 +77,8 @@ pub struct Outputs {
     pub roc_png: PathBuf,
     /// `error_cdf.png`.
     pub error_cdf_png: PathBuf,
+    /// `roi_events.txt`: the ROI events as a table, judged.
+    pub roi_events: PathBuf,
 }
 
 /// Writes `DIR/report.json` (pretty JSON), `DIR/roc.png` and `DIR/error_cdf.png` for one
@@ -91,6 +95,7 @@ pub fn write_outputs(dir: &Path, report: &Report) -> Result<Outputs, EvalFileErr
         report: dir.join(REPORT_FILE),
         roc_png: dir.join(ROC_PNG),
         error_cdf_png: dir.join(ERROR_CDF_PNG),
+        roi_events: dir.join(ROI_EVENTS_FILE),
     };
     let text = serde_json::to_string_pretty(report).map_err(|source| EvalFileError::Json {
         path: out.report.clone(),
@@ -98,6 +103,11 @@ pub fn write_outputs(dir: &Path, report: &Report) -> Result<Outputs, EvalFileErr
     })?;
     std::fs::write(&out.report, text + "\n").map_err(|source| EvalFileError::Write {
         path: out.report.clone(),
+        source,
+    })?;
+    let table = super::events::table_text(&report.roi_events, &report.events, report.start_utc_ns);
+    std::fs::write(&out.roi_events, table).map_err(|source| EvalFileError::Write {
+        path: out.roi_events.clone(),
         source,
     })?;
     let curve = report.roc_curve();

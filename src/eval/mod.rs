@@ -15,6 +15,7 @@
 //! headline numbers cannot hide them.
 
 pub mod decisions;
+pub mod events;
 pub mod experiment;
 pub mod files;
 pub mod fit;
@@ -207,10 +208,16 @@ pub struct Report {
     pub auc: Option<f64>,
     /// The stream as published, at the task's configured δ_ROI ([`operating_point`]).
     pub operating_point: OperatingPoint,
+    /// The task's ROI events per object pass ([`events`]).
+    pub events: events::EventScores,
+    /// Each pass the task reported (entered, left), judged against the truth.
+    pub roi_events: Vec<events::EventRow>,
     /// The ROC points, threshold decreasing.
     pub roc: Vec<RocPoint>,
     /// Frames in the session (truth frames).
     pub frames: usize,
+    /// The session's start (truth), UTC ns: times in the tables count from it.
+    pub start_utc_ns: i64,
     /// N.
     pub samples_n: usize,
     /// Trial counts.
@@ -307,6 +314,18 @@ pub fn evaluate(truth: &Truth, results: &[TaskResult], settings: &EvalSettings) 
         settings.delta_roi,
         settings.max_frame_gap_ns,
     );
+    let roi_events: Vec<crate::results::RoiEvent> = results
+        .iter()
+        .filter_map(|r| match r {
+            TaskResult::RoiEvent(e) if settings.task.is_none_or(|t| t == e.task) => Some(*e),
+            _ => None,
+        })
+        .collect();
+    let window_ns = events::median_frame_interval_ns(truth)
+        .map_or(0, |dt| dt.saturating_mul(settings.samples_n as i64));
+    let passes = events::truth_passes(truth, |e| settings.selects(e));
+    let event_scores = events::score_events(&passes, &roi_events, window_ns);
+    let event_rows = events::event_rows(&passes, &roi_events, window_ns);
     let tpr = tpr_at_fpr(&curve, REPORT_FPR);
     let with_misses = tpr.map(|r| {
         let p = curve.positives as f64;
@@ -325,8 +344,11 @@ pub fn evaluate(truth: &Truth, results: &[TaskResult], settings: &EvalSettings) 
         localization_error: localization::mean(&localization_errors),
         auc: auc(&curve),
         operating_point: point,
+        events: event_scores,
+        roi_events: event_rows,
         roc: curve.points,
         frames: truth.frames.len(),
+        start_utc_ns: truth.start_utc_ns,
         samples_n: settings.samples_n,
         segments,
         tags: per_tag.into_values().collect(),

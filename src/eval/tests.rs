@@ -528,6 +528,7 @@ fn the_report_has_the_issue_s_keys() {
         "tpr_at_fpr_0_1",
         "localization_error",
         "operating_point",
+        "events",
         "roc",
         "frames",
         "tags",
