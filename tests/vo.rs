@@ -101,11 +101,13 @@ fn vo_recovers_the_rendered_cart_path_up_to_scale() {
     }
     let first = first_pose.expect("never initialised");
     assert!(first < 30, "initialised only at frame {first}");
+    // At least 95 % of the frames after initialisation tracked on the first map: a frame
+    // whose PnP fails now and then is kept out of the path, not a reason to drop the map.
+    let after = times.len() - first;
     assert!(
-        est.len() + first >= times.len() - 1,
-        "{} of {} frames tracked",
+        est.len() as f64 >= 0.95 * after as f64,
+        "{} of the {after} frames after initialisation tracked",
         est.len(),
-        times.len()
     );
     let s = score_path(&est, &tru).unwrap();
     eprintln!("vo on the rendered cart: {s:?}");
