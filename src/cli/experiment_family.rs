@@ -71,6 +71,10 @@ pub struct FamilyExperimentArgs {
     /// it are not a site's and are never spliced into a document.
     #[arg(long, conflicts_with = "doc")]
     pub oracle_antennas: bool,
+    /// Diagnosis only, as `--oracle-antennas`: the simulator's true hardware phase offsets
+    /// (τ, c of each port at the shipped table's channels) instead of the shipped table.
+    #[arg(long, conflicts_with = "doc")]
+    pub oracle_offsets: bool,
 }
 
 /// The methods compared: ours and the thesis'.
@@ -317,7 +321,36 @@ pub fn run(a: &FamilyExperimentArgs) -> Result<(), CliError> {
                 out: antennas.clone(),
             })?;
         }
-        let (task_cfg, shipped) = config_for(&cfg, &scene, &antennas)?;
+        let (mut task_cfg, shipped) = config_for(&cfg, &scene, &antennas)?;
+        if a.oracle_offsets {
+            let oracle = cal.join("phase_offsets.toml");
+            for t in &mut task_cfg.tasks {
+                if let TaskSpec::Focus { calibration, .. } = &mut t.spec {
+                    let shipped_table =
+                        crate::fusion::focus::PhaseOffsetTable::load(&calibration.phase_offsets)
+                            .map_err(err)?;
+                    let mut table = crate::fusion::focus::PhaseOffsetTable::new();
+                    for e in shipped_table.entries() {
+                        let Some(ant) = scene.reader.antennas.iter().find(|x| x.port == e.antenna)
+                        else {
+                            continue;
+                        };
+                        table
+                            .insert(crate::fusion::focus::OffsetEntry {
+                                offset_rad: install::true_phase_offset_rad(
+                                    ant.tau_ns,
+                                    ant.c_rad,
+                                    e.frequency_hz,
+                                ),
+                                ..*e
+                            })
+                            .map_err(err)?;
+                    }
+                    table.save(&oracle).map_err(err)?;
+                    calibration.phase_offsets = oracle.clone();
+                }
+            }
+        }
         shipped_delta = shipped;
         tracing::info!(session = %name, "replaying through the focus tasks");
         let truth = read_truth(&dir).map_err(err)?;
