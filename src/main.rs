@@ -8,7 +8,7 @@ use anyhow::Context;
 use clap::{Parser, Subcommand};
 use tagsight::cli::{
     calibrate, check_config, decode, emulate, eval, experiment, inventory, pattern, record, replay,
-    run as daemon, simulate, subscribe,
+    run as daemon, simulate, subscribe, train,
 };
 use tracing_subscriber::EnvFilter;
 
@@ -58,6 +58,9 @@ enum Command {
     /// Compute a dipole's or a tag pair's radiation patterns and mutual terms with NEC2
     /// (nec2c) and write them as a pattern file (JSON); print a summary as JSON.
     Pattern(pattern::PatternArgs),
+    /// Train a network: `train orien3d` pre-trains the RF-Orien3D CNN on simulated
+    /// fingerprints and fine-tunes it; writes the weights file and the loss curve (PNG).
+    Train(train::TrainArgs),
 }
 
 impl Command {
@@ -111,6 +114,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Eval(args) => eval::run(&args)?,
         Command::Experiment(args) => experiment::run(&args)?,
         Command::Pattern(args) => pattern::run(&args)?,
+        Command::Train(args) => train::run(&args)?,
     }
     Ok(())
 }

@@ -15,6 +15,7 @@
 //! - [`experiment`]: the thesis' RF-Focus experiments (Fig. 3.18-3.22) on simulated sessions.
 //! - [`pattern`]: a dipole's or a tag pair's radiation patterns and mutual terms from NEC2,
 //!   written as a pattern file.
+//! - [`train`]: the RF-Orien3D CNN pre-trained and fine-tuned, written as a weights file.
 //!
 //! Data goes to stdout, one record a line; logs and diagnostics go to stderr.
 
@@ -35,6 +36,7 @@ pub mod run;
 mod signal;
 pub mod simulate;
 pub mod subscribe;
+pub mod train;
 
 use std::path::PathBuf;
 

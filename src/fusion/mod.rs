@@ -8,6 +8,9 @@
 //!   inside the region of interest or not, and its trajectory.
 //! - [`mvo`]: RF-MVO (thesis ch. 4), the 3-D positions of stationary tags and the scale of a
 //!   monocular camera's path, from antennas and a camera moving together.
+//! - [`orien3d`]: RF-Orien3D (thesis ch. 5), the azimuth and elevation of a two-tag array
+//!   from the coupled tags' fingerprints: model, spectrum, feature image, CNN.
 
 pub mod focus;
 pub mod mvo;
+pub mod orien3d;
