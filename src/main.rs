@@ -7,8 +7,8 @@ use std::process::ExitCode;
 use anyhow::Context;
 use clap::{Parser, Subcommand};
 use tagsight::cli::{
-    calibrate, check_config, decode, emulate, eval, experiment, inventory, pattern, record, replay,
-    run as daemon, simulate, subscribe, train,
+    calibrate, check_config, decode, emulate, eval, experiment, import, inventory, locate, pattern,
+    record, replay, run as daemon, simulate, subscribe, train,
 };
 use tracing_subscriber::EnvFilter;
 
@@ -61,6 +61,12 @@ enum Command {
     /// Train a network: `train orien3d` pre-trains the RF-Orien3D CNN on simulated
     /// fingerprints and fine-tunes it; writes the weights file and the loss curve (PNG).
     Train(train::TrainArgs),
+    /// Locate stationary tags in 3-D (RF-MVO) over a session with a known path (poses.csv):
+    /// DIR/positions.json.
+    Locate(locate::LocateArgs),
+    /// Import a reads log (`import reads-csv READS.csv [--poses POSES.csv] --out SESSION`) as a
+    /// session directory whose reader.pcap is a genuine LLRP conversation.
+    Import(import::ImportArgs),
 }
 
 impl Command {
@@ -70,6 +76,7 @@ impl Command {
             Command::Run(a) => Some(&a.config),
             Command::Replay(a) => a.config.as_deref(),
             Command::Eval(a) => Some(&a.config),
+            Command::Locate(a) => a.config.as_deref(),
             _ => None,
         }
     }
@@ -115,6 +122,8 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Experiment(args) => experiment::run(&args)?,
         Command::Pattern(args) => pattern::run(&args)?,
         Command::Train(args) => train::run(&args)?,
+        Command::Locate(args) => locate::run(&args)?,
+        Command::Import(args) => import::run(&args)?,
     }
     Ok(())
 }

@@ -93,6 +93,39 @@ pub struct Position {
     pub position_m: [f64; 3],
     /// Horizontal dilution of precision of the estimate (Sec. 4.5).
     pub hdop: f64,
+    /// γ*: metres per unit of the camera path (Eq. 4.2); 1 for a known metric path.
+    pub scale: f64,
+    /// The reference array index (k − 1, Sec. 4.3.1) of the group the estimate is made in.
+    pub array_index: u32,
+    /// Array groups with an estimate behind it.
+    pub arrays: u32,
+    /// Whether the antenna positions determine the point, or leave a family of equally good
+    /// ones of which this is the member in front of the antennas.
+    pub family: PositionFamily,
+}
+
+/// How far the antenna positions determine a [`Position`] (`fusion::mvo::Geometry`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum PositionFamily {
+    /// One point fits best.
+    #[default]
+    Determined,
+    /// The positions lie in a plane: the point and its mirror image fit equally.
+    Mirror,
+    /// The positions lie on a line: a circle around it fits equally.
+    Circle,
+}
+
+impl PositionFamily {
+    /// The name in JSON (`determined`, `mirror`, `circle`).
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Determined => "determined",
+            Self::Mirror => "mirror",
+            Self::Circle => "circle",
+        }
+    }
 }
 
 /// Which way an object carrying a two-tag array faces (RF-Orien3D, thesis ch. 5).
@@ -164,6 +197,30 @@ pub struct TaskHealth {
     pub results: u64,
     /// Times the task was restarted.
     pub restarts: u64,
+    /// A focus task's self-calibration from traffic; `None` when it is off (or the task is
+    /// not a focus task).
+    pub self_calibration: Option<SelfCalibrationHealth>,
+}
+
+/// A focus task's self-calibration (`fusion::focus::calibration::self_calibration`), as the
+/// status service reports it.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Default)]
+pub struct SelfCalibrationHealth {
+    /// Where it stands.
+    pub state: crate::fusion::focus::calibration::self_calibration::SelfCalState,
+    /// (antenna, channel) offsets estimated with a consensus.
+    pub channels_ready: u16,
+    /// (antenna, channel) offsets expected (the loaded table's, and any seen).
+    pub channels: u16,
+    /// Matched samples in the estimation windows.
+    pub samples: u64,
+    /// The estimate's robust residual over those samples, rad (0 before any channel is
+    /// ready).
+    pub residual_rms_rad: f64,
+    /// The calibration in use, over the same samples, rad.
+    pub loaded_residual_rms_rad: f64,
+    /// Estimates that replaced the calibration in use since the task started.
+    pub applied: u32,
 }
 
 /// The daemon's status (the `status` service), published about once a second.

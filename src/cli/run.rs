@@ -109,7 +109,12 @@ pub async fn serve(cfg: Config, config_path: &Path, input: Input) -> Result<RunS
         file: config_path.to_owned(),
         source,
     };
-    let example_files = app::check_tasks(&cfg).map_err(setup)?;
+    let session_dir = match &input {
+        Input::Replay { session, .. } => Some(session.dir().to_path_buf()),
+        Input::Live => None,
+    };
+    let example_files =
+        app::check_tasks_for_session(&cfg, session_dir.as_deref()).map_err(setup)?;
     let mut shutdown = Shutdown::new().map_err(CliError::Signal)?;
     let mut hangup = hangup().map_err(CliError::Signal)?;
     let clock: Arc<dyn llrp::clock::Clock> = Arc::new(llrp::clock::SystemClock);
@@ -117,10 +122,14 @@ pub async fn serve(cfg: Config, config_path: &Path, input: Input) -> Result<RunS
 
     let (publish, publisher) = PublisherThread::spawn(publish_settings(&cfg))
         .map_err(|e| CliError::Daemon(format!("starting the publisher: {e}")))?;
-    let tasks = app::task_specs(&cfg, |_| {
-        Box::new(PublishSink::new(publish.clone(), lossless))
-    })
+    let built = app::build_tasks_for_session(
+        &cfg,
+        |_| Box::new(PublishSink::new(publish.clone(), lossless)),
+        session_dir.as_deref(),
+    )
     .map_err(setup)?;
+    let focus_counters = built.focus;
+    let tasks = built.specs;
     let graph = Graph::start(GraphSpec {
         delivery: if lossless {
             Delivery::Lossless
@@ -215,6 +224,7 @@ pub async fn serve(cfg: Config, config_path: &Path, input: Input) -> Result<RunS
                 let now = now_ns(&*clock);
                 let (mut s, next) = status(&counters, graph.tasks(), started, &snap, now, cfg.reader.antennas.len());
                 snap = next;
+                app::add_self_calibration(&mut s, &focus_counters);
                 if let Some(c) = &camera {
                     let n = c.counts();
                     s.camera_up = n.delivered > camera_delivered;

@@ -676,10 +676,22 @@ fn mvo_search_steps_must_nest() {
         "tasks[0].params.array_len",
         "2..=10000",
     );
+    // The calibration files are optional for mvo (a known path needs none).
+    parse(&text("").replace("antennas = \"cal/antennas.toml\"\n", "")).unwrap();
     problem_at(
-        &text("").replace("antennas = \"cal/antennas.toml\"\n", ""),
-        "tasks[0].calibration.antennas",
-        "missing",
+        &text("boresight = [0.0, 0.0, 0.0]\n"),
+        "tasks[0].params.boresight",
+        "non-zero",
+    );
+    problem_at(
+        &text("boresight = [0.0, 1.0, 0.0]\nup = [0.0, -2.0, 0.0]\n"),
+        "tasks[0].params.up",
+        "parallel",
+    );
+    problem_at(
+        &text("selection = \"best\"\n"),
+        "tasks[0].params.selection",
+        "",
     );
     assert!(parse(&text("phase_offsets = 1\n")).is_err());
     let ok = text("").replace("[tasks.params]\n", "phase_offsets = \"cal/phase.toml\"\n");
@@ -1007,4 +1019,30 @@ fn the_shipped_calibration_is_within_an_installers_error_of_the_conveyor_scene()
     let table = PhaseOffsetTable::load(&cal.join("phase_offsets.toml")).unwrap();
     assert!(table.example());
     assert_eq!(table.len(), 32);
+}
+
+#[test]
+fn self_calibration_keys_are_checked() {
+    problem_at(
+        &with_focus("self_calibration = true\nself_calibration_min_score = 1.5\n"),
+        "tasks[1].params.self_calibration_min_score",
+        "0..=1",
+    );
+    problem_at(
+        &with_focus("self_calibration = true\nself_calibration_interval_s = 0.1\n"),
+        "tasks[1].params.self_calibration_interval_s",
+        "1..=3600 s",
+    );
+    problem_at(
+        &with_focus("self_calibration_file = \"self.toml\"\n"),
+        "tasks[1].params.self_calibration_file",
+        "self_calibration = false",
+    );
+    problem_at(
+        &with_focus(
+            "self_calibration = true\nself_calibration_file = \"/nonexistent-dir-xyz/self.toml\"\n",
+        ),
+        "tasks[1].params.self_calibration_file",
+        "does not exist",
+    );
 }

@@ -2,8 +2,8 @@
 //! produced it. The RF side is genuine LLRP: the simulated field ([`super::field::SimField`])
 //! feeds the real emulator, the real client connects over loopback, and the capture holds that
 //! TCP conversation stamped in virtual time. The camera side renders each frame
-//! ([`super::render`]) into an MJPG AVI with `frames.csv`. Then `truth.json` and
-//! `manifest.toml`.
+//! ([`super::render`]) into an MJPG AVI with `frames.csv`. Then `truth.json`, for a scene with
+//! a cart its known path `poses.csv` ([`super::poses`]), and `manifest.toml`.
 //!
 //! Everything runs on virtual time: the driver sets the reader clock to each frame instant,
 //! ticks the emulator, collects every read due, and moves on, as fast as the machine allows.
@@ -127,6 +127,20 @@ fn search_mode(m: scene::SearchMode) -> (u16, SearchMode) {
 /// # Errors
 /// [`SimError`] naming what failed.
 pub async fn simulate(scene: Scene, label: &str, out: &Path) -> Result<SimSummary, SimError> {
+    simulate_with_overrides(scene, label, &[], out).await
+}
+
+/// As [`simulate`], with the `--set KEY=VALUE` overrides `scene` was made with, which the
+/// manifest records (format 4) beside the effective scene written as `scene.toml`.
+///
+/// # Errors
+/// [`SimError`] naming what failed.
+pub async fn simulate_with_overrides(
+    scene: Scene,
+    label: &str,
+    overrides: &[String],
+    out: &Path,
+) -> Result<SimSummary, SimError> {
     std::fs::create_dir_all(out).map_err(io(out))?;
     let start_us = u64::try_from(scene.start_utc_ns / 1000)
         .map_err(|_| SimError::Scene("start_utc_ns must be after 1970".into()))?;
@@ -233,8 +247,16 @@ pub async fn simulate(scene: Scene, label: &str, out: &Path) -> Result<SimSummar
     truth
         .write(out.join("truth.json"))
         .map_err(|e| SimError::Video(e.to_string()))?;
+    if let Some(csv) = super::poses::cart_poses_csv(&scene) {
+        let ppath = out.join(crate::source::replay::poses::POSES_CSV);
+        std::fs::write(&ppath, csv).map_err(io(&ppath))?;
+    }
     // Created at the scene's own start instant: same scene and seed, same bytes.
+    let scene_path = out.join("scene.toml");
+    let scene_text = scene.to_toml_text().map_err(SimError::Scene)?;
+    std::fs::write(&scene_path, scene_text).map_err(io(&scene_path))?;
     let mut manifest = Manifest::new(Some(label.to_owned()), Some(scene.seed), scene.start_utc_ns);
+    manifest.overrides = overrides.to_vec();
     manifest.bind_capture(&pcap_path).map_err(io(&pcap_path))?;
     let mpath = out.join("manifest.toml");
     std::fs::write(&mpath, manifest.to_toml()).map_err(io(&mpath))?;
