@@ -13,7 +13,7 @@
 
 use std::time::{Duration, Instant};
 
-use criterion::{criterion_group, criterion_main, Criterion};
+use criterion::{criterion_group, Criterion};
 use opencv::core::Mat;
 
 use tagsight::sim::render::Renderer;

@@ -80,7 +80,10 @@ fn a_wrong_offset_start_converges_on_simulated_traffic() {
         .expect("self-calibration on");
     assert!(health.applied >= 1, "{health:?}");
     assert!(
-        matches!(health.state, SelfCalState::Converged | SelfCalState::Converging),
+        matches!(
+            health.state,
+            SelfCalState::Converged | SelfCalState::Converging
+        ),
         "{health:?}"
     );
     assert!(health.residual_rms_rad <= health.loaded_residual_rms_rad + 1e-9);

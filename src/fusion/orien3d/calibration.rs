@@ -263,7 +263,7 @@ mod tests {
             (1.2, -0.1, 1.5, 1.5),
             (3.0, 0.6, 0.8, 1.1),
         ] {
-            let (d1, d2) = (d0 + dd * cc / 2.0, d0 - dd * cc / 2.0);
+            let (d1, d2): (f64, f64) = (d0 + dd * cc / 2.0, d0 - dd * cc / 2.0);
             // Non-coupling: equal gains ḡ, phases −4πd/λ + const, RSSI ∝ 1/d².
             let common = 0.7;
             let apart = [

@@ -1,0 +1,185 @@
+//! RF-Orien3D (thesis ch. 5) on the committed pattern files, and its untrusted inputs: the
+//! pattern file and the CNN's weights file give typed errors naming the file (and the field),
+//! never a panic; `tagsight train orien3d` end to end on a tiny budget (the weights it writes
+//! load back).
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use burn::tensor::Device;
+use num_complex::Complex64;
+use tagsight::antenna::file::{self, PatternFileError};
+use tagsight::fusion::orien3d::cnn::{self, infer, WeightsError};
+use tagsight::fusion::orien3d::model::PairModel;
+use tagsight::fusion::orien3d::multipath::feature_image_eq_5_14;
+use tagsight::fusion::orien3d::spectrum::{estimate_eq_5_11, orientation_spectrum_eq_5_6};
+
+const BIN: &str = env!("CARGO_BIN_EXE_tagsight");
+const PATTERNS: &str = "config/orien3d/e51_pair_4cm.patterns.json";
+const WORLD: &str = "config/orien3d/world_e51_long5.patterns.json";
+
+fn repo(p: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join(p)
+}
+
+fn model() -> PairModel {
+    let set = file::load(&repo(PATTERNS)).expect("committed pattern file");
+    PairModel::from_pattern_set(&set, 1.027, std::f64::consts::PI).expect("a pair's patterns")
+}
+
+#[test]
+fn committed_patterns_give_the_thesis_grid_and_a_spectrum_that_vanishes_at_the_truth() {
+    let m = model();
+    assert_eq!((m.n_azimuth(), m.n_elevation()), (46, 23));
+    assert!((m.spacing_m - 0.04).abs() < 1e-12);
+    // Both files are pairs of the same grid (the world is the estimator's stand-in).
+    let w = file::load(&repo(WORLD)).expect("committed world pattern file");
+    let w = PairModel::from_pattern_set(&w, 0.9, 3.05).expect("world pair");
+    assert_eq!((w.n_azimuth(), w.n_elevation()), (46, 23));
+
+    // The model's own noiseless fingerprints without multipath: Eq. 5.6 is 0 at the truth, and
+    // Eq. 5.11's argmin is a cell the coupling model cannot tell from it (ℙ ≈ 0 there too);
+    // most of the time it is the truth itself.
+    let (mut exact, mut n) = (0, 0);
+    for a in (2..46).step_by(5) {
+        for e in (1..23).step_by(4) {
+            let fp = m.fingerprint(a, e, Complex64::new(0.0, 0.0));
+            let spec = orientation_spectrum_eq_5_6(&m, &fp);
+            assert!(spec[a * 23 + e] < 1e-9, "ℙ at the truth ({a}, {e})");
+            let p = estimate_eq_5_11(&m, &fp).expect("a finite spectrum");
+            assert!(p.value < 1e-6, "{p:?}");
+            exact += usize::from(p.cell == (a, e));
+            n += 1;
+        }
+    }
+    assert!(2 * exact > n, "{exact} of {n} recovered exactly");
+
+    // Eq. 5.13–5.14 at the truth with a multipath term: it is found, ρ channel = ρ_m.
+    let hm = Complex64::from_polar(0.3, 1.0);
+    let fp = m.fingerprint(13, 7, hm);
+    let img = feature_image_eq_5_14(&m, &fp).expect("image");
+    assert!((img.at(2, 13, 7) - 0.3).abs() < 1e-5);
+    assert!((img.at(0, 13, 7) - ((1f32.cos() + 1.0) / 2.0)).abs() < 1e-5);
+}
+
+#[test]
+fn a_bad_pattern_file_is_a_typed_error_naming_the_file_and_field() {
+    let dir = tempfile::tempdir().unwrap();
+    let text = std::fs::read_to_string(repo(PATTERNS)).unwrap();
+    let path = dir.path().join("bad.patterns.json");
+    // A field of the wrong type.
+    let bad = text.replacen(
+        "\"frequency_hz\": 920625000.0",
+        "\"frequency_hz\": \"x\"",
+        1,
+    );
+    assert_ne!(bad, text, "the pattern file has a frequency_hz field");
+    std::fs::write(&path, bad).unwrap();
+    let e = file::load(&path).unwrap_err();
+    assert!(matches!(e, PatternFileError::Syntax { .. }), "{e:?}");
+    let msg = e.to_string();
+    assert!(
+        msg.contains("bad.patterns.json") && msg.contains("frequency_hz"),
+        "{msg}"
+    );
+    // Truncated.
+    std::fs::write(&path, &text.as_bytes()[..text.len() / 2]).unwrap();
+    let e = file::load(&path).unwrap_err();
+    assert!(matches!(e, PatternFileError::Syntax { .. }), "{e:?}");
+    // Missing.
+    let e = file::load(&dir.path().join("none.json")).unwrap_err();
+    assert!(e.to_string().contains("none.json"), "{e}");
+}
+
+#[test]
+fn a_bad_weights_file_is_a_typed_error_naming_the_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let dev = Device::flex();
+    let path = dir.path().join("w.weights");
+    let load = |bytes: &[u8]| {
+        std::fs::write(&path, bytes).unwrap();
+        cnn::load_weights(&path, &dev).map(|_| ()).unwrap_err()
+    };
+    let e = cnn::load_weights(&dir.path().join("absent.weights"), &dev)
+        .map(|_| ())
+        .unwrap_err();
+    assert!(matches!(e, WeightsError::Io { .. }) && e.to_string().contains("absent.weights"));
+    let e = load(b"");
+    assert!(matches!(e, WeightsError::BadMagic { .. }) && e.to_string().contains("w.weights"));
+    let mut no_eol = cnn::MAGIC.to_vec();
+    no_eol.extend_from_slice(b"{\"format_version\":1");
+    assert!(matches!(load(&no_eol), WeightsError::Header { .. }));
+    let mut not_json = cnn::MAGIC.to_vec();
+    not_json.extend_from_slice(b"\xff\xfe\n\x00");
+    assert!(matches!(load(&not_json), WeightsError::Header { .. }));
+    let mut missing = cnn::MAGIC.to_vec();
+    missing.extend_from_slice(b"{\"format_version\":1,\"architecture\":\"x\"}\n");
+    let e = load(&missing);
+    assert!(matches!(e, WeightsError::Header { .. }), "{e:?}");
+    assert!(e.to_string().contains("payload_bytes"), "{e}");
+    // Larger than the cap: refused before it is read whole.
+    let big = std::fs::File::create(&path).unwrap();
+    big.set_len(cnn::MAX_WEIGHTS_BYTES + 1).unwrap();
+    drop(big);
+    let e = cnn::load_weights(&path, &dev).map(|_| ()).unwrap_err();
+    assert!(matches!(e, WeightsError::TooLarge { .. }), "{e:?}");
+}
+
+#[test]
+fn train_orien3d_writes_weights_that_load_and_infer() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("cnn.weights");
+    let run = Command::new(BIN)
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .args(["train", "orien3d", "--out"])
+        .arg(&out)
+        .args([
+            "--pretrain-samples",
+            "128",
+            "--finetune-samples",
+            "32",
+            "--finetune-epochs",
+            "1",
+            "--holdout",
+            "16",
+            "--seed",
+            "3",
+        ])
+        .output()
+        .expect("run tagsight");
+    assert!(
+        run.status.success(),
+        "{}",
+        String::from_utf8_lossy(&run.stderr)
+    );
+    let summary: serde_json::Value = serde_json::from_slice(&run.stdout).expect("JSON summary");
+    assert_eq!(summary["pretrain_steps"], 2);
+    assert_eq!(summary["finetune_steps"], 2);
+    assert!(dir.path().join("cnn.loss.png").is_file());
+
+    let dev = Device::flex();
+    let (net, header) = cnn::load_weights(&out, &dev).expect("the weights it wrote");
+    assert_eq!(header.provenance.seed, 3);
+    assert_eq!(header.provenance.pretrain_samples, 128);
+    let m = model();
+    let img = feature_image_eq_5_14(&m, &m.fingerprint(20, 10, Complex64::new(0.0, 0.0))).unwrap();
+    let o = infer(&net, &[&img], &dev).expect("inference");
+    assert_eq!(o.len(), 1);
+    assert!((0.0..=180.0).contains(&o[0].azimuth_deg));
+    assert!((0.0..=90.0).contains(&o[0].elevation_deg));
+    assert!((0.0..=1.0).contains(&o[0].confidence));
+
+    // A bad pattern file: the command fails, naming it.
+    let bad = dir.path().join("bad.json");
+    std::fs::write(&bad, "{").unwrap();
+    let run = Command::new(BIN)
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .args(["train", "orien3d", "--out"])
+        .arg(dir.path().join("x.weights"))
+        .arg("--patterns")
+        .arg(&bad)
+        .output()
+        .expect("run tagsight");
+    assert!(!run.status.success());
+    assert!(String::from_utf8_lossy(&run.stderr).contains("bad.json"));
+}
