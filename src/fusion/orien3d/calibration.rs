@@ -94,7 +94,9 @@ pub fn j_eq_5_17(rec: &CouplingRecording, c: &CalibrationConstants, phi_t: f64) 
 pub const PHASE_SEARCH_STEPS: u32 = 6283;
 
 /// Eq. 5.24: `φ_T* = argmin 𝕁(φ_T)` over `(0, 2π)` (a 1 mrad grid); `None` when no guess meets
-/// Eq. 5.21b.
+/// Eq. 5.21b. 𝕁 is the modulus of one real function of φ_T, which can have more than one root:
+/// a single recording may answer a wrong root; [`calibrate`]'s median over recordings is the
+/// estimate (as the thesis reports, Fig. 5.5d).
 pub fn tag_phase_shift_eq_5_24(rec: &CouplingRecording, c: &CalibrationConstants) -> Option<f64> {
     let mut best: Option<(f64, f64)> = None;
     for i in 1..PHASE_SEARCH_STEPS {
@@ -330,12 +332,30 @@ mod tests {
     fn search_recovers_the_tag_phase_shift_and_modulation() {
         for phi_t in [3.0, PI, 2.2] {
             let (recs, c) = recordings(phi_t, 0.9, 1.1);
+            let mut near = 0;
             for r in &recs {
                 let p = tag_phase_shift_eq_5_24(r, &c).unwrap();
-                // 1 mrad grid, and Eq. 5.22's D ≪ d approximation.
-                assert!(wrap_pm_pi(p - phi_t).abs() < 0.02, "{p} vs {phi_t}");
-                assert!(j_eq_5_17(r, &c, phi_t).unwrap() < 0.02);
+                // The truth is a root of 𝕁 (up to Eq. 5.22's D ≪ d approximation), and the
+                // search's answer is at least as good a root
+                let j_true = j_eq_5_17(r, &c, phi_t).unwrap();
+                assert!(j_true < 0.02, "𝕁(φ_T) = {j_true}");
+                // (the argmin over the grid is no worse than the grid points around φ_T).
+                let step = 2.0 * PI / f64::from(PHASE_SEARCH_STEPS);
+                let below = (phi_t / step).floor() * step;
+                let around = [below, below + step]
+                    .map(|g| j_eq_5_17(r, &c, g).unwrap_or(f64::INFINITY))
+                    .into_iter()
+                    .fold(f64::INFINITY, f64::min);
+                assert!(
+                    j_eq_5_17(r, &c, p).unwrap() <= around + 1e-12,
+                    "{p} vs {phi_t}"
+                );
+                // 𝕁 is one real equation in φ_T: a recording may have a second root (with
+                // φ_T = 3 one of these has another at 2.70), so one recording is not enough…
+                near += usize::from(wrap_pm_pi(p - phi_t).abs() < 0.02);
             }
+            // …most recordings agree, and the median (Sec. 5.5.1, Fig. 5.5d) is the truth.
+            assert!(near >= 4, "{near} of 5 recordings at φ_T = {phi_t}");
             let cal = calibrate(&recs, &c).unwrap();
             assert_eq!(cal.used_for_phase, 5);
             assert!(wrap_pm_pi(cal.tag_phase_shift_rad - phi_t).abs() < 0.01);

@@ -6,6 +6,7 @@
 //! of `m` (`A = Δh^dir`, `M` the measured `Δh_{T1,T2}`, `u = A(1+h₁) − M(1+h₂)`, `v = A − M`,
 //! `r = M(1+h₂)`, `s = M`). Its minimum over the closed unit disk `ρ_m ∈ [0, 1]`:
 //!
+//! - `m = 0` when the map is constant (`u s = v r`, i.e. `h₁ = h₂`: every `m` is as good);
 //! - the root `m₀ = −u/v` when `|m₀| ≤ 1` (ℙ = 0 there: the multipath that explains the
 //!   measurement exactly);
 //! - otherwise on the circle `|m| = 1` (with no zero inside, `1/g` is analytic on the disk and
@@ -83,6 +84,13 @@ pub fn multipath_closed_form_eq_5_13(t: &CellTerms, measured: Complex64) -> Mult
     let g = cell_map(t, measured);
     let scale = g.u.norm() + g.v.norm() + g.r.norm() + g.s.norm();
     let eps = 1e-14 * scale.max(f64::MIN_POSITIVE);
+    // A constant map (`u s − v r = A M (h₁ − h₂) = 0`: no coupling difference at this cell, so
+    // the shared term cancels in Eq. 5.12): every m gives the same ℙ; no multipath is needed.
+    let det = g.u * g.s - g.v * g.r;
+    if det.norm() <= 1e-12 * (g.u.norm() * g.s.norm() + g.v.norm() * g.r.norm()) {
+        let zero = Complex64::new(0.0, 0.0);
+        return term(zero, spectrum_with_multipath(t, measured, zero));
+    }
     // Interior root.
     if g.v.norm() > eps {
         let m0 = -g.u / g.v;
@@ -287,7 +295,8 @@ mod tests {
     #[test]
     fn closed_form_equals_the_grid_search() {
         // Random measurements at random cells: the closed form is never worse than any point
-        // of the thesis' grid, and agrees with a fine grid (0.0025 × 0.25°) in value and place.
+        // of the thesis' grid, and agrees with a fine grid (0.0025 × 0.25°) in value (to the
+        // grid's resolution) and place.
         let m = synthetic_model(1.027);
         let coarse = thesis_multipath_grid();
         let fine = fine_grid();
@@ -302,9 +311,20 @@ mod tests {
             let gf = multipath_grid_search_eq_5_13(&t, meas, &fine);
             assert!(cf.value <= gc.value + 1e-12);
             assert!(cf.value <= gf.value + 1e-12);
+            // The fine grid's best is within its spacing of the optimum: no worse than ℙ's
+            // local slope L times the half-diagonal h of a grid cell at ρ* (0.0025 × 0.25°).
+            let m_star = Complex64::from_polar(cf.rho, cf.phi_rad);
+            let delta = 1e-4;
+            let slope = (0..16)
+                .map(|k| {
+                    let dm = Complex64::from_polar(delta, PI * f64::from(k) / 8.0);
+                    (spectrum_with_multipath(&t, meas, m_star + dm) - cf.value).abs() / delta
+                })
+                .fold(0.0, f64::max);
+            let h = (0.00125f64.powi(2) + (cf.rho * PI / 1440.0).powi(2)).sqrt();
             assert!(
-                gf.value - cf.value < 1e-3 * (1.0 + cf.value),
-                "{cf:?} {gf:?}"
+                gf.value - cf.value <= 1.5 * slope * h + 1e-9,
+                "{cf:?} {gf:?}, slope {slope}"
             );
             let d = (Complex64::from_polar(cf.rho, cf.phi_rad)
                 - Complex64::from_polar(gf.rho, gf.phi_rad))

@@ -322,7 +322,9 @@ mod tests {
             set.len(),
             &s,
             FitSettings {
-                epochs: 150,
+                // 800 steps: at 150 the loss has fallen tenfold but the worst training sample is
+                // still 17° off (dropout and batch norm slow it); at 800 (~5 s) 4° and 3.7°.
+                epochs: 800,
                 batch: 8,
                 learning_rate: 3e-3,
             },
@@ -332,13 +334,13 @@ mod tests {
         );
         let first = losses[..5].iter().sum::<f32>() / 5.0;
         let last = losses[losses.len() - 5..].iter().sum::<f32>() / 5.0;
-        assert!(last < 0.1 * first, "loss {first} -> {last}");
+        assert!(last < 0.01 * first, "loss {first} -> {last}");
         let net = net.valid();
         let inf = device();
         let errs = errors_deg(&net, &set, &inf);
         let worst_az = errs.iter().map(|e| e.0).fold(0.0, f64::max);
         let worst_el = errs.iter().map(|e| e.1).fold(0.0, f64::max);
-        assert!(worst_az < 15.0 && worst_el < 8.0, "{errs:?}");
+        assert!(worst_az < 10.0 && worst_el < 8.0, "{errs:?}");
 
         // Saved and reloaded: identical outputs.
         let dir = tempfile::tempdir().unwrap();
