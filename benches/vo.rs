@@ -3,6 +3,7 @@
 //! - `vo/orb_extract`: ORB + bucketing + undistortion of one frame;
 //! - `vo/per_frame`: a fresh tracker over the first 2 s (60 frames: initialisation, tracking,
 //!   keyframes with their bundle adjustment), the mean per frame;
+//!
 //! and, measured once before those, the distribution over the same frames split into plain
 //! tracking frames and keyframes (printed: mean, median, p95, max).
 //!
@@ -78,6 +79,7 @@ fn bench(c: &mut Criterion) {
         let mut vo = VisualOdometry::new(intrinsics, VoConfig::default()).expect("vo");
         let (mut track, mut kf, mut other) = (Vec::new(), Vec::new(), Vec::new());
         for (t, f) in &frames {
+            #[allow(clippy::disallowed_methods)] // a benchmark measures wall time
             let start = Instant::now();
             let out = vo.process(f, *t);
             let ms = start.elapsed().as_secs_f64() * 1e3;
@@ -104,6 +106,7 @@ fn bench(c: &mut Criterion) {
             let mut total = Duration::ZERO;
             for _ in 0..iters {
                 let mut vo = VisualOdometry::new(intrinsics, VoConfig::default()).expect("vo");
+                #[allow(clippy::disallowed_methods)] // a benchmark measures wall time
                 let start = Instant::now();
                 for (t, f) in &frames {
                     std::hint::black_box(vo.process(f, *t));

@@ -78,6 +78,7 @@ fn main() -> Result<(), Error> {
         "utc_ns,state,reason,map_id,x,y,z,qw,qx,qy,qz,tracked,features,keyframe"
     )?;
     let mut results = Vec::new();
+    #[allow(clippy::disallowed_methods)] // the example reports its wall time; nothing is replayed
     let started = std::time::Instant::now();
     for s in stamps.iter().take(frames.min(video.frame_count()) as usize) {
         let image = video.frame(s.index)?;

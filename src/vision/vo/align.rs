@@ -54,7 +54,7 @@ pub fn umeyama(x: &[Vector3<f64>], y: &[Vector3<f64>]) -> Result<Similarity, Ali
     let mx = x.iter().sum::<Vector3<f64>>() / nf;
     let my = y.iter().sum::<Vector3<f64>>() / nf;
     let var_x = x.iter().map(|v| (v - mx).norm_squared()).sum::<f64>() / nf;
-    if !(var_x > 1e-18) {
+    if var_x.is_nan() || var_x <= 1e-18 {
         return Err(AlignError::Degenerate);
     }
     let mut cov = Matrix3::zeros();

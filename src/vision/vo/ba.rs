@@ -141,7 +141,7 @@ pub fn adjust_window(
         });
         let factor: ProjectionFactor<PinholeCamera, BundleAdjustment> = ProjectionFactor::new(
             Matrix2xX::from_columns(&[Vector2::new(o.pixel[0], o.pixel[1])]),
-            camera.clone(),
+            camera,
         );
         problem.add_residual_block(&[*pk, key], Box::new(factor), Some(Box::new(loss.clone())));
         used += 1;

@@ -95,7 +95,7 @@ impl Pinhole {
 
     /// Pixel of a camera-frame point, `None` behind or on the camera plane.
     pub fn project(&self, xc: &Vector3<f64>) -> Option<[f64; 2]> {
-        if !(xc.z > 1e-9) {
+        if xc.z.is_nan() || xc.z <= 1e-9 {
             return None;
         }
         Some([
