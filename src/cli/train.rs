@@ -12,12 +12,12 @@
 //! seeded through `Device::seed`).
 
 use std::path::PathBuf;
-use std::time::Instant;
 
 use anyhow::Context;
 use burn::module::Module;
 use burn::tensor::Device;
 use indicatif::{ProgressBar, ProgressStyle};
+use llrp::clock::{Clock, SystemClock};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
@@ -150,6 +150,10 @@ fn bar(total: u64, what: &str) -> ProgressBar {
     b
 }
 
+fn secs(clock: &SystemClock, since_us: u64) -> f64 {
+    clock.now_utc_us().saturating_sub(since_us) as f64 / 1e6
+}
+
 /// Runs `tagsight train`.
 pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
     match &args.what {
@@ -170,6 +174,8 @@ fn run_orien3d(a: &Orien3dTrainArgs) -> anyhow::Result<()> {
         PairModel::from_pattern_set(&wset, a.world_scaled_modulation, a.world_tag_phase_shift)
             .with_context(|| a.world_patterns.display().to_string())?;
 
+    // Wall-clock time of the training phases, reported in the summary (the codebase's clock).
+    let clock = SystemClock;
     let device = Device::flex().autodiff();
     device.seed(a.seed);
     let infer_device = Device::flex();
@@ -201,7 +207,7 @@ fn run_orien3d(a: &Orien3dTrainArgs) -> anyhow::Result<()> {
     };
     let steps = a.epochs * a.pretrain_samples.div_ceil(settings.batch);
     let pb = bar(steps as u64, "pre-training");
-    let t0 = Instant::now();
+    let t0 = clock.now_utc_us();
     let sample = |i: usize, r: &mut ChaCha8Rng| {
         simulated_sample(&model, thesis_case(train_cases[i] as usize), noise, r)
     };
@@ -218,7 +224,7 @@ fn run_orien3d(a: &Orien3dTrainArgs) -> anyhow::Result<()> {
         },
     );
     pb.finish_and_clear();
-    let pretrain_s = t0.elapsed().as_secs_f64();
+    let pretrain_s = secs(&clock, t0);
     let pre_valid = net.valid();
     let sim_pre = summarise(&errors_deg(&pre_valid, &sim_holdout, &infer_device));
     let world_pre = summarise(&errors_deg(&pre_valid, &world_holdout, &infer_device));
@@ -230,7 +236,7 @@ fn run_orien3d(a: &Orien3dTrainArgs) -> anyhow::Result<()> {
     };
     let ft_steps = a.finetune_epochs * finetune_set.len().div_ceil(ft.batch);
     let pb = bar(ft_steps as u64, "fine-tuning");
-    let t1 = Instant::now();
+    let t1 = clock.now_utc_us();
     let fsample = |i: usize, _: &mut ChaCha8Rng| Some(finetune_set[i].clone());
     let (net, ft_losses) = train::fit(
         net.freeze_early(),
@@ -245,7 +251,7 @@ fn run_orien3d(a: &Orien3dTrainArgs) -> anyhow::Result<()> {
         },
     );
     pb.finish_and_clear();
-    let finetune_s = t1.elapsed().as_secs_f64();
+    let finetune_s = secs(&clock, t1);
     let net = net.valid();
     let world_ft = summarise(&errors_deg(&net, &world_holdout, &infer_device));
 

@@ -411,6 +411,70 @@ fn step_path(steps: &[(f64, f64)]) -> Vec<(f64, f64)> {
     out
 }
 
+/// Writes training loss curves to `path` (PNG): per series (label, `(step, loss)` points), the
+/// loss against the step on a log-scaled y axis (`tagsight train orien3d`).
+///
+/// # Errors
+/// [`PlotError`]: no font, or drawing/writing failed.
+pub fn loss_curve_png(
+    path: &Path,
+    title: &str,
+    series: &[(&str, &[(f64, f64)])],
+) -> Result<(), PlotError> {
+    ensure_font()?;
+    let e = draw_err(path);
+    let s = |x: &dyn std::fmt::Display| x.to_string();
+    let pts = || {
+        series
+            .iter()
+            .flat_map(|(_, p)| p.iter())
+            .filter(|p| p.1 > 0.0 && p.1.is_finite())
+    };
+    let x_max = pts().map(|p| p.0).fold(1.0, f64::max);
+    let y_max = pts().map(|p| p.1).fold(1e-6, f64::max) * 1.5;
+    let y_min = pts().map(|p| p.1).fold(y_max, f64::min).max(1e-9) / 1.5;
+    let root = BitMapBackend::new(path, SIZE).into_drawing_area();
+    root.fill(&WHITE).map_err(|x| e(s(&x)))?;
+    let mut chart = ChartBuilder::on(&root)
+        .caption(title, (FAMILY, 24))
+        .margin(20)
+        .x_label_area_size(50)
+        .y_label_area_size(70)
+        .build_cartesian_2d(0f64..x_max, (y_min..y_max).log_scale())
+        .map_err(|x| e(s(&x)))?;
+    chart
+        .configure_mesh()
+        .x_desc("training step")
+        .y_desc("loss (mean squared error)")
+        .label_style((FAMILY, 16))
+        .axis_desc_style((FAMILY, 18))
+        .light_line_style(RGBColor(238, 238, 238))
+        .draw()
+        .map_err(|x| e(s(&x)))?;
+    for (i, (name, points)) in series.iter().enumerate() {
+        let c = colour(i);
+        let p: Vec<(f64, f64)> = points
+            .iter()
+            .copied()
+            .filter(|p| p.1 > 0.0 && p.1.is_finite())
+            .collect();
+        chart
+            .draw_series(LineSeries::new(p, c.stroke_width(2)))
+            .map_err(|x| e(s(&x)))?
+            .label(name.to_string())
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 24, y)], c.stroke_width(2)));
+    }
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::UpperRight)
+        .label_font((FAMILY, 16))
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .draw()
+        .map_err(|x| e(s(&x)))?;
+    root.present().map_err(|x| e(s(&x)))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -573,68 +637,4 @@ mod tests {
             "{err}"
         );
     }
-}
-
-/// Writes training loss curves to `path` (PNG): per series (label, `(step, loss)` points), the
-/// loss against the step on a log-scaled y axis (`tagsight train orien3d`).
-///
-/// # Errors
-/// [`PlotError`]: no font, or drawing/writing failed.
-pub fn loss_curve_png(
-    path: &Path,
-    title: &str,
-    series: &[(&str, &[(f64, f64)])],
-) -> Result<(), PlotError> {
-    ensure_font()?;
-    let e = draw_err(path);
-    let s = |x: &dyn std::fmt::Display| x.to_string();
-    let pts = || {
-        series
-            .iter()
-            .flat_map(|(_, p)| p.iter())
-            .filter(|p| p.1 > 0.0 && p.1.is_finite())
-    };
-    let x_max = pts().map(|p| p.0).fold(1.0, f64::max);
-    let y_max = pts().map(|p| p.1).fold(1e-6, f64::max) * 1.5;
-    let y_min = pts().map(|p| p.1).fold(y_max, f64::min).max(1e-9) / 1.5;
-    let root = BitMapBackend::new(path, SIZE).into_drawing_area();
-    root.fill(&WHITE).map_err(|x| e(s(&x)))?;
-    let mut chart = ChartBuilder::on(&root)
-        .caption(title, (FAMILY, 24))
-        .margin(20)
-        .x_label_area_size(50)
-        .y_label_area_size(70)
-        .build_cartesian_2d(0f64..x_max, (y_min..y_max).log_scale())
-        .map_err(|x| e(s(&x)))?;
-    chart
-        .configure_mesh()
-        .x_desc("training step")
-        .y_desc("loss (mean squared error)")
-        .label_style((FAMILY, 16))
-        .axis_desc_style((FAMILY, 18))
-        .light_line_style(RGBColor(238, 238, 238))
-        .draw()
-        .map_err(|x| e(s(&x)))?;
-    for (i, (name, points)) in series.iter().enumerate() {
-        let c = colour(i);
-        let p: Vec<(f64, f64)> = points
-            .iter()
-            .copied()
-            .filter(|p| p.1 > 0.0 && p.1.is_finite())
-            .collect();
-        chart
-            .draw_series(LineSeries::new(p, c.stroke_width(2)))
-            .map_err(|x| e(s(&x)))?
-            .label(name.to_string())
-            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 24, y)], c.stroke_width(2)));
-    }
-    chart
-        .configure_series_labels()
-        .position(SeriesLabelPosition::UpperRight)
-        .label_font((FAMILY, 16))
-        .background_style(WHITE.mix(0.85))
-        .border_style(BLACK)
-        .draw()
-        .map_err(|x| e(s(&x)))?;
-    root.present().map_err(|x| e(s(&x)))
 }

@@ -250,7 +250,7 @@ pub fn errors_deg(net: &OrientationNet, samples: &[Sample], device: &Device) -> 
 /// The seeded permutation of the thesis' cases whose first `samples` are pre-trained on.
 pub fn case_order(seed: u64) -> Vec<u32> {
     let mut v: Vec<u32> = (0..THESIS_CASES as u32).collect();
-    v.shuffle(&mut ChaCha8Rng::seed_from_u64(seed ^ 0x6f72_6965_6e33_64));
+    v.shuffle(&mut ChaCha8Rng::seed_from_u64(seed ^ 0x6f_7269_656e_3364));
     v
 }
 
