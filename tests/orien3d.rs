@@ -182,4 +182,26 @@ fn train_orien3d_writes_weights_that_load_and_infer() {
         .expect("run tagsight");
     assert!(!run.status.success());
     assert!(String::from_utf8_lossy(&run.stderr).contains("bad.json"));
+
+    // A valid pattern file on another grid than the network's: refused, naming file and field.
+    let text = std::fs::read_to_string(repo(PATTERNS)).unwrap();
+    let shifted = text.replacen("\"start_deg\": 0.0", "\"start_deg\": 2.0", 1);
+    assert_ne!(shifted, text);
+    let other = dir.path().join("shifted.patterns.json");
+    std::fs::write(&other, shifted).unwrap();
+    let run = Command::new(BIN)
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .args(["train", "orien3d", "--out"])
+        .arg(dir.path().join("y.weights"))
+        .arg("--patterns")
+        .arg(&other)
+        .output()
+        .expect("run tagsight");
+    assert!(!run.status.success());
+    let err = String::from_utf8_lossy(&run.stderr);
+    assert!(
+        err.contains("shifted.patterns.json") && err.contains("spec.grid"),
+        "{err}"
+    );
+    assert!(!dir.path().join("y.weights").exists());
 }

@@ -169,6 +169,7 @@ fn run_orien3d(a: &Orien3dTrainArgs) -> anyhow::Result<()> {
     let set = file::load(&a.patterns)?;
     let model = PairModel::from_pattern_set(&set, a.scaled_modulation, a.tag_phase_shift)
         .with_context(|| a.patterns.display().to_string())?;
+    train::check_thesis_grid(&model).with_context(|| a.patterns.display().to_string())?;
     let wset = file::load(&a.world_patterns)?;
     let world =
         PairModel::from_pattern_set(&wset, a.world_scaled_modulation, a.world_tag_phase_shift)

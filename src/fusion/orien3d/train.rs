@@ -40,6 +40,53 @@ pub struct Case {
     pub phi_rad: f64,
 }
 
+/// Why a model cannot be trained or imaged for the CNN.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum GridError {
+    /// The pattern grid is not the thesis' 4° one the network and its cases are built on.
+    #[error(
+        "spec.grid: azimuth {az_start}°+{az_step}°×{az_count}, elevation \
+         {el_start}°+{el_step}°×{el_count}; the CNN needs the thesis' grid, azimuth 0°+4°×46 and \
+         elevation 0°+4°×23 (tagsight pattern pair --azimuth 0:4:46 --elevation 0:4:23)"
+    )]
+    NotThesisGrid {
+        /// Azimuth start, degrees.
+        az_start: f64,
+        /// Azimuth step, degrees.
+        az_step: f64,
+        /// Azimuths.
+        az_count: u32,
+        /// Elevation start, degrees.
+        el_start: f64,
+        /// Elevation step, degrees.
+        el_step: f64,
+        /// Elevations.
+        el_count: u32,
+    },
+}
+
+/// Checks that `model` is on the thesis' grid (α = 0..180°, β = 0..88°, 4° steps): the
+/// network's input size, [`thesis_case`]'s indices and [`super::cnn::infer`]'s ρ lookup assume
+/// it.
+pub fn check_thesis_grid(model: &PairModel) -> Result<(), GridError> {
+    let (a, e) = (model.azimuth, model.elevation);
+    let ok = |s: crate::antenna::deck::AngleSteps, n: u32| {
+        s.count == n && s.start_deg.abs() < 1e-9 && (s.step_deg - 4.0).abs() < 1e-9
+    };
+    if ok(a, 46) && ok(e, 23) {
+        Ok(())
+    } else {
+        Err(GridError::NotThesisGrid {
+            az_start: a.start_deg,
+            az_step: a.step_deg,
+            az_count: a.count,
+            el_start: e.start_deg,
+            el_step: e.step_deg,
+            el_count: e.count,
+        })
+    }
+}
+
 /// Case `i` of [`THESIS_CASES`] (`i` in `0..THESIS_CASES`), in the order azimuth, elevation,
 /// ρ_m, φ_m (φ_m fastest).
 pub fn thesis_case(i: usize) -> Case {
