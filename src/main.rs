@@ -8,7 +8,7 @@ use anyhow::Context;
 use clap::{Parser, Subcommand};
 use tagsight::cli::{
     calibrate, check_config, decode, emulate, eval, experiment, import, inventory, locate, pattern,
-    record, replay, run as daemon, simulate, subscribe,
+    record, replay, run as daemon, simulate, subscribe, train,
 };
 use tracing_subscriber::EnvFilter;
 
@@ -58,6 +58,9 @@ enum Command {
     /// Compute a dipole's or a tag pair's radiation patterns and mutual terms with NEC2
     /// (nec2c) and write them as a pattern file (JSON); print a summary as JSON.
     Pattern(pattern::PatternArgs),
+    /// Train a network: `train orien3d` pre-trains the RF-Orien3D CNN on simulated
+    /// fingerprints and fine-tunes it; writes the weights file and the loss curve (PNG).
+    Train(train::TrainArgs),
     /// Locate stationary tags in 3-D (RF-MVO) over a session with a known path (poses.csv):
     /// DIR/positions.json.
     Locate(locate::LocateArgs),
@@ -118,6 +121,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Eval(args) => eval::run(&args)?,
         Command::Experiment(args) => experiment::run(&args)?,
         Command::Pattern(args) => pattern::run(&args)?,
+        Command::Train(args) => train::run(&args)?,
         Command::Locate(args) => locate::run(&args)?,
         Command::Import(args) => import::run(&args)?,
     }

@@ -17,6 +17,7 @@
 //! - [`locate`]: an `mvo` task over a session by replay, each tag's position to positions.json.
 //! - [`pattern`]: a dipole's or a tag pair's radiation patterns and mutual terms from NEC2,
 //!   written as a pattern file.
+//! - [`train`]: the RF-Orien3D CNN pre-trained and fine-tuned, written as a weights file.
 //!
 //! Data goes to stdout, one record a line; logs and diagnostics go to stderr.
 
@@ -40,6 +41,7 @@ pub mod run;
 mod signal;
 pub mod simulate;
 pub mod subscribe;
+pub mod train;
 
 use std::path::PathBuf;
 
