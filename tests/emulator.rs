@@ -315,6 +315,26 @@ fn error_message_after_sends_one_error_message() {
 /// Connects a bare LLRP connection to `addr` (responses awaited for `response_timeout`) and
 /// waits for its ConnectionAttemptEvent, which must say success.
 async fn bare_connection(addr: &str, response_timeout: Duration) -> Connection {
+    try_bare_connection(addr, response_timeout)
+        .await
+        .expect("connection refused")
+}
+
+/// A connection once the reader takes it: a client that has just closed may still be the
+/// reader's for a moment (LLRP 18.1 refuses a second client meanwhile), so a refusal is
+/// retried for up to 5 s.
+async fn bare_connection_when_free(addr: &str, response_timeout: Duration) -> Connection {
+    for _ in 0..50 {
+        if let Some(c) = try_bare_connection(addr, response_timeout).await {
+            return c;
+        }
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+    panic!("the reader refused every connection for 5 s");
+}
+
+/// A connection, or `None` when the reader's connection event refuses it.
+async fn try_bare_connection(addr: &str, response_timeout: Duration) -> Option<Connection> {
     let mut c = Connection::connect(
         addr,
         Duration::from_secs(5),
@@ -332,12 +352,9 @@ async fn bare_connection(addr: &str, response_timeout: Duration) -> Connection {
     let MessageBody::ReaderEventNotification(d) = f.decode().expect("decodes").body else {
         panic!("not an event notification");
     };
-    assert_eq!(
-        d.connection_attempt.map(|e| e.status),
-        Some(0),
-        "connection refused"
-    );
-    c
+    let status = d.connection_attempt.map(|e| e.status);
+    assert!(status.is_some(), "no connection attempt event");
+    (status == Some(0)).then_some(c)
 }
 
 #[test]
@@ -401,7 +418,7 @@ fn response_delay_ms_delays_every_response() {
         // The reader is free for the next client once this one has gone. A client with a
         // shorter response timeout than the delay times out, naming the request.
         c.close().await;
-        let mut impatient = bare_connection(&addr, Duration::from_millis(100)).await;
+        let mut impatient = bare_connection_when_free(&addr, Duration::from_millis(100)).await;
         let late = impatient.request(MessageBody::GetReaderConfig {
             antenna_id: 0,
             requested_data: 0,
