@@ -181,9 +181,11 @@ experiments: deps
 # RF-Focus on randomised gantries (issue 12): delta_roi chosen on training scenes, figures on
 # held-out scenes and the named variants, with bootstrap intervals, into docs/RESULTS.md.
 FAMILY_TRAIN ?= 8
-FAMILY_HELD_OUT ?= 8
+FAMILY_HELD_OUT ?= 12
+FAMILY_VARIANT_SEEDS ?= 4
+FAMILY_DURATION ?= 40
 experiment-family: deps
 	$(CARGO) build --release --locked --bin tagsight
 	mkdir -p $(EXPERIMENTS_OUT)-family
 	cp $(TARGET_DIR)/release/tagsight $(EXPERIMENTS_OUT)-family/tagsight
-	$(EXPERIMENTS_OUT)-family/tagsight experiment family --config config/demo.toml --out $(EXPERIMENTS_OUT)-family --train $(FAMILY_TRAIN) --held-out $(FAMILY_HELD_OUT) --doc docs/RESULTS.md
+	$(EXPERIMENTS_OUT)-family/tagsight experiment family --config config/demo.toml --out $(EXPERIMENTS_OUT)-family --train $(FAMILY_TRAIN) --held-out $(FAMILY_HELD_OUT) --variant-seeds $(FAMILY_VARIANT_SEEDS) --duration $(FAMILY_DURATION) --doc docs/RESULTS.md
