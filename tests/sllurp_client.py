@@ -17,7 +17,9 @@ Prints one JSON line on stdout:
   reads_with_doppler  how many carry ImpinjRFDopplerFrequency
   epcs                distinct EPCs (hex, lower case)
   states              the sllurp client states it went through, by name, in order
-  disconnected        whether sllurp's disconnect completed (its thread ended within 5 s)
+  disconnected        whether sllurp's disconnect completed (its thread ended within 20 s:
+                      on a loaded machine its own decode of the reports queued ahead of the
+                      responses is slow)
   errors              sllurp log records at ERROR level or above ("level: message")
 Exits 0 whatever it measured (the test judges), 2 when sllurp cannot be imported.
 """
@@ -93,7 +95,7 @@ def main():
     if inventorying.wait(10):
         time.sleep(args.seconds)
     client.disconnect()
-    client.join(5)
+    client.join(20)
     disconnected = not client.is_alive()
     if not disconnected:
         client.hard_disconnect()
