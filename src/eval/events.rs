@@ -230,21 +230,33 @@ pub fn table_text(rows: &[EventRow], scores: &EventScores, start_ns: Timestamp) 
 
 /// Scores `events` against `passes` with decision window `window_ns` (module doc).
 pub fn score_events(passes: &[TruthPass], events: &[RoiEvent], window_ns: i64) -> EventScores {
-    let entered = entered_of(events);
-    let correct = match_entered(passes, &entered, window_ns)
-        .iter()
-        .filter(|m| m.is_some())
-        .count();
+    scores_of(
+        &event_rows(passes, events, window_ns),
+        passes,
+        events,
+        window_ns,
+    )
+}
+
+/// The scores of `rows` ([`event_rows`] of the same `passes` and `events`): the matching is
+/// done once, there.
+pub fn scores_of(
+    rows: &[EventRow],
+    passes: &[TruthPass],
+    events: &[RoiEvent],
+    window_ns: i64,
+) -> EventScores {
+    let correct = rows.iter().filter(|r| r.correct).count();
     let ratio = |a: usize, b: usize| (b > 0).then(|| a as f64 / b as f64);
     EventScores {
         passes: passes.len(),
-        entered: entered.len(),
+        entered: rows.len(),
         left: events
             .iter()
             .filter(|e| e.kind == RoiEventKind::Left)
             .count(),
         correct,
-        precision: ratio(correct, entered.len()),
+        precision: ratio(correct, rows.len()),
         recall: ratio(correct, passes.len()),
         window_ns,
     }

@@ -324,8 +324,8 @@ pub fn evaluate(truth: &Truth, results: &[TaskResult], settings: &EvalSettings) 
     let window_ns = events::median_frame_interval_ns(truth)
         .map_or(0, |dt| dt.saturating_mul(settings.samples_n as i64));
     let passes = events::truth_passes(truth, |e| settings.selects(e));
-    let event_scores = events::score_events(&passes, &roi_events, window_ns);
     let event_rows = events::event_rows(&passes, &roi_events, window_ns);
+    let event_scores = events::scores_of(&event_rows, &passes, &roi_events, window_ns);
     let tpr = tpr_at_fpr(&curve, REPORT_FPR);
     let with_misses = tpr.map(|r| {
         let p = curve.positives as f64;

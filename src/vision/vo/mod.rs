@@ -664,40 +664,30 @@ impl VisualOdometry {
         let k = cv_k(&self.cam).map_err(|_| fail(0))?;
         let (mut rvec, mut tvec) = pose_to_cv(guess).map_err(|_| fail(0))?;
         let mut inl = CvVector::<i32>::new();
-        let mut ok = calib3d::solve_pnp_ransac(
-            &obj,
-            &img,
-            &k,
-            &core::no_array(),
-            &mut rvec,
-            &mut tvec,
-            true,
-            100,
-            self.config.pnp_reproj_px as f32,
-            0.99,
-            &mut inl,
-            calib3d::SOLVEPNP_ITERATIVE,
-        )
-        .unwrap_or(false);
-        if !ok || inl.len() < self.config.min_inliers {
-            // Once more without the motion model's guess and with three times the draws: a
-            // failed draw from a poor guess should not lose the frame.
+        let reproj_px = self.config.pnp_reproj_px as f32;
+        let mut ransac = |use_guess: bool, draws: i32, flags: i32, inl: &mut CvVector<i32>| {
             inl.clear();
-            ok = calib3d::solve_pnp_ransac(
+            calib3d::solve_pnp_ransac(
                 &obj,
                 &img,
                 &k,
                 &core::no_array(),
                 &mut rvec,
                 &mut tvec,
-                false,
-                300,
-                self.config.pnp_reproj_px as f32,
+                use_guess,
+                draws,
+                reproj_px,
                 0.99,
-                &mut inl,
-                calib3d::SOLVEPNP_EPNP,
+                inl,
+                flags,
             )
-            .unwrap_or(false);
+            .unwrap_or(false)
+        };
+        let mut ok = ransac(true, 100, calib3d::SOLVEPNP_ITERATIVE, &mut inl);
+        if !ok || inl.len() < self.config.min_inliers {
+            // Once more without the motion model's guess and with three times the draws: a
+            // failed draw from a poor guess should not lose the frame.
+            ok = ransac(false, 300, calib3d::SOLVEPNP_EPNP, &mut inl);
         }
         if !ok || inl.len() < self.config.min_inliers {
             return Err(fail(if ok { inl.len() } else { 0 }));
