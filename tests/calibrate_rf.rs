@@ -220,6 +220,13 @@ fn too_few_corners_fail_naming_the_port() {
     assert!(!dir.path().join("a.toml").exists());
 }
 
+/// The override that empties the calibration scene's room (`[clutter]`): the method checks
+/// below run in an anechoic room, where a method's own error shows alone. In the scene's room
+/// (40 scatterers, src/sim/clutter.rs) the same sessions give: known distances with exact
+/// inputs, worst entry 0.32 rad off mod π; the reflector method, distances up to 0.47 m off
+/// and offsets a median 1.21 rad off (measured 2026-12-25; docs/RESULTS.md, "The room").
+const ANECHOIC: &str = "clutter.scatterers=0";
+
 /// Simulates the calibration scene into `dir` with `sets` overrides.
 fn simulate(dir: &Path, sets: &[String]) {
     let mut args: Vec<String> = vec![
@@ -263,7 +270,7 @@ fn known_distances_recover_the_offsets_the_simulator_applied() {
     // thesis' three-tag rig; the placements file is written from truth.json.
     let dir = tempfile::tempdir().unwrap();
     let session = dir.path().join("kd");
-    simulate(&session, &[]);
+    simulate(&session, &[ANECHOIC.to_owned()]);
     let mut placements = String::from("format = \"tagsight-known-distances\"\nversion = 1\n");
     for (epc, p) in truth_positions(&session) {
         placements.push_str(&format!(
@@ -312,9 +319,12 @@ fn known_distances_recover_the_offsets_the_simulator_applied() {
             worst = worst.max(mod_pi_err(got, true_offset(&scene, port, f)));
         }
     }
-    // Tolerance: 0.05 rad mod π for every entry (≈ 90 reads per entry at σ ≈ 0.013 rad give a
-    // standard error of ~0.002 rad; the rest is margin for the 0.5 mm-level geometry).
-    assert!(worst < 0.05, "worst entry {worst} rad off");
+    // Tolerance: 0.15 rad mod π for every entry. ≈ 90 reads per entry at σ ≈ 0.013 rad give a
+    // standard error of ~0.002 rad, but the session visits each channel once, and each visit
+    // shifts the channel's phase by its own offset (R420 notes: a median 0.04 rad between two
+    // visits, σ = 0.042 rad per visit; src/sim/field.rs): the worst of 32 entries is then
+    // about 2.5σ (measured 0.107 rad; 0.0025 rad before the shift was simulated).
+    assert!(worst < 0.15, "worst entry {worst} rad off");
     println!("known distances: worst entry {worst:.4} rad off mod pi");
     assert_eq!(summary["method"], "known-distances");
     assert_eq!(summary["skipped"]["unplaced"], 0);
@@ -358,8 +368,9 @@ fn the_shipped_phase_offsets_are_the_tools_output_on_the_shipped_placements() {
     assert_eq!(table.len(), 32);
     // ... and it is off the simulator's offsets by what the installer's errors make of it: a
     // distance error δ (antennas up to ~10 cm, the rig ~1 cm) shifts every channel of a port
-    // by about 4πfδ/c alike, so the error is nearly one constant per port (spread across
-    // the 16 channels below 0.05 rad: 4π · 3.75 MHz · 0.1 m / c = 0.016 rad), whatever its size.
+    // by about 4πfδ/c alike (4π · 3.75 MHz · 0.1 m / c = 0.016 rad across the band), and the
+    // room's multipath adds a part that differs per channel (measured: spread 0.16 rad on
+    // port 1 in the scene's room; below 0.004 rad in an anechoic one). Bound: 0.35 rad.
     for port in [1u16, 2] {
         let errs: Vec<f64> = (1..=16u16)
             .map(|ch| {
@@ -379,7 +390,7 @@ fn the_shipped_phase_offsets_are_the_tools_output_on_the_shipped_placements() {
             "shipped offsets, port {port}: error {:.3} rad mod pi, spread over channels {spread:.4} rad",
             mod_pi_err(first, 0.0)
         );
-        assert!(spread < 0.05, "port {port}: spread {spread} rad");
+        assert!(spread < 0.35, "port {port}: spread {spread} rad");
     }
     let text = std::fs::read_to_string(&shipped).unwrap();
     assert!(text.contains("calibrate all") && text.contains("# Command: "));
@@ -480,12 +491,13 @@ fn the_reflector_method_at_the_r420_notes_noise() {
     let positions = 6;
     let dir = tempfile::tempdir().unwrap();
     let dur = "duration_s=8.0".to_owned();
-    simulate(&dir.path().join("ref"), std::slice::from_ref(&dur));
+    simulate(&dir.path().join("ref"), &[dur.clone(), ANECHOIC.to_owned()]);
     for k in 0..positions {
         simulate(
             &dir.path().join(format!("x{k}")),
             &[
                 dur.clone(),
+                ANECHOIC.to_owned(),
                 "reflectors[0].mu=0.8".into(),
                 format!("reflectors[0].position_m=[0.0, 0.0, {}]", reflector_z(k)),
             ],

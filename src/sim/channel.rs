@@ -1239,6 +1239,21 @@ impl ReportModel {
         }
     }
 
+    /// This model with its noise scaled (a scene's `noise.rf_*_scale`, 1.0 = as measured):
+    /// phase and Doppler σ at every RSSI, the RSSI σ, and the sporadic π-jump probability
+    /// (capped at 1).
+    pub fn with_noise_scales(mut self, phase: f64, rssi: f64, doppler: f64, pi_jump: f64) -> Self {
+        for s in &mut self.phase_sigma_rad {
+            s.sigma *= phase;
+        }
+        for s in &mut self.doppler_sigma_hz {
+            s.sigma *= doppler;
+        }
+        self.rssi_sigma_db *= rssi;
+        self.pi_jump_probability = (self.pi_jump_probability * pi_jump).clamp(0.0, 1.0);
+        self
+    }
+
     fn validate(&self) -> Result<(), ChannelError> {
         for table in [&self.phase_sigma_rad, &self.doppler_sigma_hz] {
             for w in table.windows(2) {
@@ -1681,6 +1696,22 @@ mod tests {
     }
 
     /// Zero noise, no artefacts: to check the deterministic part of `report`.
+    #[test]
+    fn noise_scales_multiply_the_notes_sigmas_and_cap_the_jump_probability() {
+        let m = ReportModel::r420_notes();
+        let s = m.with_noise_scales(2.0, 0.5, 3.0, 1000.0);
+        for (a, b) in m.phase_sigma_rad.iter().zip(&s.phase_sigma_rad) {
+            assert_eq!(b.sigma, 2.0 * a.sigma);
+            assert_eq!(b.rssi_dbm, a.rssi_dbm);
+        }
+        for (a, b) in m.doppler_sigma_hz.iter().zip(&s.doppler_sigma_hz) {
+            assert_eq!(b.sigma, 3.0 * a.sigma);
+        }
+        assert_eq!(s.rssi_sigma_db, 0.5 * m.rssi_sigma_db);
+        assert_eq!(s.pi_jump_probability, 1.0, "2.3 capped at 1");
+        assert_eq!(m.with_noise_scales(1.0, 1.0, 1.0, 1.0), m);
+    }
+
     fn noiseless() -> ReportModel {
         let zero = [
             SigmaAt {

@@ -121,6 +121,10 @@ pub struct SimField<W: RfWorld> {
     scheduler: Option<Scheduler>,
     rng: ChaCha8Rng,
     cache: Option<(u64, RfSnapshot)>,
+    /// The channel of the current hop-dwell and its phase offset for this visit
+    /// ([`channel::channel_visit_phase_offset_rad`]: the R420 notes' 0.04 rad median shift
+    /// between two visits of one channel).
+    visit: Option<(u16, f64)>,
     /// Reads dropped because the channel model refused its inputs (counted, not fatal).
     pub model_errors: u64,
     /// Reads produced.
@@ -138,6 +142,7 @@ impl<W: RfWorld> SimField<W> {
             scheduler: None,
             rng: ChaCha8Rng::seed_from_u64(seed ^ 0x0005_eed0_fa11),
             cache: None,
+            visit: None,
             model_errors: 0,
             reads: 0,
         }
@@ -295,8 +300,18 @@ impl<W: RfWorld> TagField for SimField<W> {
             };
             let v_r = channel::radial_velocity_mps(&a.position, &t.tag.position, &t.velocity)
                 .unwrap_or(0.0);
+            // A new dwell (the hop scheduler moved to another channel) re-tunes the reader:
+            // every read of the visit shares one phase offset (R420 notes, "revisit shift").
+            let visit_offset = match self.visit {
+                Some((ch, offset)) if ch == s.channel_index => offset,
+                _ => {
+                    let offset = channel::channel_visit_phase_offset_rad(&mut self.rng);
+                    self.visit = Some((s.channel_index, offset));
+                    offset
+                }
+            };
             let truth = channel::ReadTruth {
-                phase_rad: b.channel.arg(),
+                phase_rad: b.channel.arg() + visit_offset,
                 rssi_dbm: b.rssi_dbm,
                 radial_velocity_mps: v_r,
                 f_hz,
@@ -384,6 +399,57 @@ mod tests {
         g.advance(&ctx, start, start + 400_000, &mut a);
         g.advance(&ctx, start + 400_000, start + 1_000_000, &mut a);
         assert_eq!(a, out);
+    }
+
+    #[test]
+    fn each_visit_of_a_channel_shifts_every_read_of_it_alike() {
+        // Two channels, 100 ms dwells: 20 visits in 2 s. With the reader's noise off, a static
+        // tag's phase is one value per visit, and visits of one channel differ by the notes'
+        // revisit shift (median 0.04 rad between two visits).
+        let table = [920_625u32, 920_875];
+        let ctx = FieldContext {
+            antennas: &[1],
+            hop_table_khz: &table,
+            dwell_us: 100_000,
+            mode_identifier: 1000,
+            session: 0,
+        };
+        let start = 1_765_000_000_000_000;
+        let mut model = ReportModel::r420_notes().with_noise_scales(0.0, 0.0, 0.0, 0.0);
+        model.pr_ask_pi_probability = 0.0;
+        let reader = SimReader {
+            report_model: model,
+            ..SimReader::default()
+        };
+        let mut f = SimField::new(Static, reader, start, 3);
+        let mut out = Vec::new();
+        f.advance(&ctx, start, start + 2_000_000, &mut out);
+        let mut visits: Vec<(u16, Vec<u16>)> = Vec::new();
+        for r in &out {
+            match visits.last_mut() {
+                Some((ch, phases)) if *ch == r.channel_index => phases.push(r.phase_raw),
+                _ => visits.push((r.channel_index, vec![r.phase_raw])),
+            }
+        }
+        assert!(visits.len() >= 18, "{} visits", visits.len());
+        for (_, phases) in &visits {
+            assert!(
+                phases.iter().all(|p| *p == phases[0]),
+                "one value per visit: {phases:?}"
+            );
+        }
+        let first: Vec<f64> = visits
+            .iter()
+            .filter(|(ch, _)| *ch == visits[0].0)
+            .map(|(_, p)| f64::from(p[0]) * std::f64::consts::TAU / 4096.0)
+            .collect();
+        let mut shifts: Vec<f64> = first.windows(2).map(|w| (w[1] - w[0]).abs()).collect();
+        shifts.sort_by(f64::total_cmp);
+        let median = shifts[shifts.len() / 2];
+        assert!(
+            (0.005..0.2).contains(&median),
+            "median revisit shift {median} rad: {shifts:?}"
+        );
     }
 }
 

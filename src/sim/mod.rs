@@ -6,6 +6,8 @@
 //! - [`camera`]: pinhole + Brown–Conrady projection shared by the renderer and the truth.
 //! - [`channel`]: the RF channel (thesis Eq. 3.1-3.8, 5.2), link budget, and the R420's
 //!   reporting: sign, π ambiguity, quantisation, noise (R420 notes).
+//! - [`clutter`]: a room's diffuse scatterers (floor, ceiling, frame, furniture), sized
+//!   against real-reader data (issue 12 item 9).
 //! - [`field`]: the emulator's tag field during a simulation: scheduler + channel over a
 //!   moving world.
 //! - [`install`]: simulated calibration sessions with an installer's errors (checkerboard
@@ -24,6 +26,7 @@
 pub mod avi;
 pub mod camera;
 pub mod channel;
+pub mod clutter;
 pub mod field;
 pub mod install;
 pub mod jpeg;

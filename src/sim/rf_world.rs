@@ -6,6 +6,7 @@ use std::collections::BTreeMap;
 use nalgebra::{Isometry3, Point3, Translation3, Unit, UnitQuaternion, Vector3};
 
 use super::channel::{self, Antenna, AntennaPort, Obstacle, PlanarReflector, Reflector, Tag};
+use super::clutter;
 use super::field::{RfSnapshot, RfTag, RfWorld};
 use super::scene::{Scene, TagKind};
 
@@ -18,6 +19,27 @@ pub struct SceneRf {
     walls: Vec<PlanarReflector>,
     /// Each antenna's cos^q pattern for its gain (a bisection: found once, not per query).
     patterns: Vec<Option<channel::AntennaPattern>>,
+    /// The scene's point reflectors followed by its room clutter ([`clutter`]); static, so
+    /// drawn once.
+    reflectors: Vec<Reflector>,
+}
+
+/// Interval at which antenna and tag positions are sampled for the clutter's keep-out, s.
+const KEEP_OUT_SAMPLE_S: f64 = 0.25;
+
+/// Where the scene's antennas and tags are over the whole session (every
+/// [`KEEP_OUT_SAMPLE_S`]), for the clutter's keep-out.
+fn occupied_points(scene: &Scene) -> Vec<Point3<f64>> {
+    let steps = (scene.duration_s.max(0.0) / KEEP_OUT_SAMPLE_S)
+        .ceil()
+        .min(1e5) as u32;
+    let mut points = Vec::new();
+    for i in 0..=steps {
+        let state = scene.state_at(f64::from(i) * KEEP_OUT_SAMPLE_S);
+        points.extend(state.antennas.iter().map(|a| a.position_m));
+        points.extend(state.tags.iter().map(|t| t.position_m));
+    }
+    points
 }
 
 /// Parses an EPC written as hex (validated by the scene; a bad one becomes empty and the tag
@@ -53,11 +75,28 @@ impl SceneRf {
             .iter()
             .map(|spec| channel::AntennaPattern::cos_q_for_gain(spec.gain_dbi, -20.0).ok())
             .collect();
+        let mut reflectors: Vec<Reflector> = scene
+            .reflectors
+            .iter()
+            .map(|r| Reflector {
+                position: Point3::from(r.position_m),
+                mu: r.mu,
+                phi: r.phi_rad,
+            })
+            .collect();
+        if let Some(c) = &scene.clutter {
+            reflectors.extend(clutter::room_scatterers(
+                c,
+                scene.seed,
+                &occupied_points(&scene),
+            ));
+        }
         Self {
             scene,
             epcs,
             walls,
             patterns,
+            reflectors,
         }
     }
 }
@@ -137,16 +176,7 @@ impl RfWorld for SceneRf {
                 }
             }
         }
-        let reflectors = self
-            .scene
-            .reflectors
-            .iter()
-            .map(|r| Reflector {
-                position: Point3::from(r.position_m),
-                mu: r.mu,
-                phi: r.phi_rad,
-            })
-            .collect();
+        let reflectors = self.reflectors.clone();
         let obstacles = self
             .scene
             .obstacles

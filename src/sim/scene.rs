@@ -48,6 +48,8 @@ const MAX_COORD_M: f64 = 1.0e3;
 const MAX_SCENE_BYTES: u64 = 4 << 20;
 /// Longest scene accepted, seconds (an hour of 240 fps video is 864,000 frames).
 const MAX_DURATION_S: f64 = 3600.0;
+/// Most room scatterers a scene may ask for (each adds a path to every channel evaluation).
+const MAX_CLUTTER_SCATTERERS: u32 = 1000;
 /// Step of the centred difference used for velocities of rotating objects, seconds.
 const VELOCITY_STEP_S: f64 = 1.0e-3;
 /// Reader mode identifiers an R420 offers (R420 notes, "Reader modes").
@@ -177,6 +179,10 @@ pub struct Scene {
     /// Boxes that block the line of sight (NLOS, Sec. 3.5.2).
     #[serde(default)]
     pub obstacles: Vec<Obstacle>,
+    /// The room's diffuse scatterers (floor and ceiling fixtures, frame, furniture), drawn
+    /// from the scene's seed ([`super::clutter`]); absent = an anechoic room.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub clutter: Option<super::clutter::Clutter>,
     /// The region of interest on the horizontal plane; in-ROI flags come from it.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub roi: Option<Roi>,
@@ -1203,6 +1209,24 @@ impl Scene {
             c.finite(&format!("{k}.yaw_deg"), o.yaw_deg);
             c.range(&format!("{k}.mu"), o.mu, 0.0, 1.0);
             c.finite(&format!("{k}.phi_rad"), o.phi_rad);
+        }
+        if let Some(cl) = &self.clutter {
+            if cl.scatterers > MAX_CLUTTER_SCATTERERS {
+                c.push(
+                    "clutter.scatterers",
+                    format!("must be <= {MAX_CLUTTER_SCATTERERS}, got {}", cl.scatterers),
+                );
+            }
+            c.range("clutter.mu_max", cl.mu_max, 0.0, 1.0);
+            c.range("clutter.keep_out_m", cl.keep_out_m, 0.0, 10.0);
+            let lo = c.point("clutter.room_min_m", &cl.room_min_m);
+            let hi = c.point("clutter.room_max_m", &cl.room_max_m);
+            if lo && hi && (0..3).any(|a| cl.room_min_m[a] >= cl.room_max_m[a]) {
+                c.push(
+                    "clutter.room_max_m",
+                    "must be greater than room_min_m on every axis",
+                );
+            }
         }
         if let Some(roi) = &self.roi {
             validate_roi(roi, &mut c);

@@ -28,6 +28,7 @@ use llrp::client::{ClientConfig, InventorySettings, PcapTap, Session};
 use llrp::clock::VirtualClock;
 use llrp::emulator::{self, EmulatorConfig, Region, Ticks};
 
+use super::channel;
 use super::field::{SimField, SimReader};
 use super::jpeg::JpegEncoder;
 use super::render::Renderer;
@@ -165,6 +166,12 @@ pub async fn simulate_with_overrides(
         tx_power_dbm: scene.reader.tx_power_dbm,
         hop_offset_us: (scene.reader.hop_offset_s.max(0.0) * 1e6) as u64,
         search_mode: sched_mode,
+        report_model: channel::ReportModel::r420_notes().with_noise_scales(
+            scene.noise.rf_phase_noise_scale,
+            scene.noise.rf_rssi_noise_scale,
+            scene.noise.rf_doppler_noise_scale,
+            scene.noise.rf_pi_jump_scale,
+        ),
         ..SimReader::default()
     };
     let field = SimField::new(SceneRf::new(scene.clone()), reader, start_us, scene.seed);

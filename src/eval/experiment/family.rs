@@ -34,6 +34,12 @@
 //!   excluding 0.4 m around the antennas' axis over the ROI, amplitude U[0.05, 0.4], phase
 //!   U[0, 2π) (thesis Sec. 3.2's μ_W, φ_W). The belt's own reflectivity is not modelled (the
 //!   scene has no RF model of the belt; said so in docs/RESULTS.md).
+//! - **Room**: the base scene's room clutter (40 diffuse scatterers in a 6 × 5 m room,
+//!   `src/sim/clutter.rs`) with its ceiling raised to 10 cm above the antennas when they hang
+//!   higher, a room of its own per seed, and `μ_max` U[0.45, 0.85]: rooms from quieter to
+//!   richer than the reference (the reference aperture's median residual 0.16–0.39 rad
+//!   across that range, real data 0.344; issue 12 item 9). Drawn last, so that every other
+//!   draw of a seed is what it was before rooms were added.
 //!
 //! # Training and held-out seeds
 //! Seeds below [`HELD_OUT_FIRST_SEED`] are training seeds: parameters and thresholds are
@@ -130,6 +136,8 @@ pub struct FamilyDraw {
     pub desk_mu: f64,
     /// Point reflectors placed.
     pub reflectors: usize,
+    /// The room clutter's largest scatterer amplitude (0 when the base has no room).
+    pub room_mu_max: f64,
 }
 
 /// A variant of the shipped scene named in issue 12, each with one change, held out.
@@ -434,6 +442,22 @@ pub fn draw(base: &Scene, seed: u64, duration_s: f64) -> Result<(Scene, FamilyDr
         });
     }
     s.reflectors.extend(reflectors);
+    let room_mu_max = uniform(&mut r, 0.45, 0.85);
+    let antenna_top = s
+        .reader
+        .antennas
+        .iter()
+        .map(|a| a.position_m[2])
+        .fold(f64::NEG_INFINITY, f64::max);
+    let room_mu_max = match &mut s.clutter {
+        Some(c) => {
+            c.mu_max = room_mu_max;
+            c.seed = None; // a room of its own per seed
+            c.room_max_m[2] = c.room_max_m[2].max(antenna_top + 0.1);
+            room_mu_max
+        }
+        None => 0.0,
+    };
     s.roi = Some(Roi {
         center_m: Some([0.0, 0.0]),
         size_m: Some([roi_side, roi_side]),
@@ -453,6 +477,7 @@ pub fn draw(base: &Scene, seed: u64, duration_s: f64) -> Result<(Scene, FamilyDr
         false_positive_kinds: kinds,
         desk_mu,
         reflectors: n_reflectors,
+        room_mu_max,
     };
     let problems = s.validate();
     if problems.is_empty() {
