@@ -4,7 +4,8 @@
 //!
 //! For every scene variant and seed, a session is simulated into `DIR/sessions/<name>` (as
 //! `tagsight simulate` does), or reused when an earlier run finished it (`<name>.done` beside
-//! it). Each session is replayed once through a configuration holding every focus task that
+//! it, holding [`crate::sim::session::scene_fingerprint`]: a session of another scene or of an
+//! older simulated world is simulated again). Each session is replayed once through a configuration holding every focus task that
 //! variant needs (one per method, N and top_k; built from `--config`'s first focus task,
 //! e.g. `config/demo.toml`), and each task's results are evaluated against the truth
 //! ([`crate::eval::evaluate`]). Writes `DIR/results.json`, the five figures and
@@ -173,15 +174,21 @@ fn run_focus(a: &FocusExperimentArgs) -> Result<(), CliError> {
             let name = session_name(*variant, seed, plan.duration_s);
             let dir = sessions_dir.join(&name);
             let done = sessions_dir.join(format!("{name}.done"));
-            let simulated = !done.is_file();
+            let scene = variant_scene(&base, *variant, seed, plan.duration_s).map_err(err)?;
+            let simulated = !crate::sim::session::finished_as(&done, &scene);
             if simulated {
                 let ts = clock.now_utc_us();
-                let scene = variant_scene(&base, *variant, seed, plan.duration_s).map_err(err)?;
+                let fingerprint = crate::sim::session::scene_fingerprint(&scene);
+                if dir.exists() {
+                    std::fs::remove_dir_all(&dir)
+                        .map_err(|e| err(format!("{}: {e}", dir.display())))?;
+                }
                 tracing::info!(session = %name, "simulating");
                 runtime
                     .block_on(crate::sim::session::simulate(scene, &name, &dir))
                     .map_err(|e| err(format!("simulating {}: {e}", dir.display())))?;
-                std::fs::write(&done, b"").map_err(|e| err(format!("{}: {e}", done.display())))?;
+                std::fs::write(&done, fingerprint)
+                    .map_err(|e| err(format!("{}: {e}", done.display())))?;
                 simulate_s += secs(&clock, ts);
             }
             let te = clock.now_utc_us();

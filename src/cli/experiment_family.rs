@@ -280,12 +280,17 @@ pub fn run(a: &FamilyExperimentArgs) -> Result<(), CliError> {
     for (name, group, seed, scene, draw) in sessions {
         let dir = a.out.join("sessions").join(&name);
         let done = a.out.join("sessions").join(format!("{name}.done"));
-        if !done.is_file() {
+        if !crate::sim::session::finished_as(&done, &scene) {
+            if dir.exists() {
+                std::fs::remove_dir_all(&dir)
+                    .map_err(|e| err(format!("{}: {e}", dir.display())))?;
+            }
             tracing::info!(session = %name, "simulating");
             runtime
                 .block_on(crate::sim::session::simulate(scene.clone(), &name, &dir))
                 .map_err(|e| err(format!("simulating {}: {e}", dir.display())))?;
-            std::fs::write(&done, b"").map_err(|e| err(format!("{}: {e}", done.display())))?;
+            std::fs::write(&done, crate::sim::session::scene_fingerprint(&scene))
+                .map_err(|e| err(format!("{}: {e}", done.display())))?;
         }
         // The site's installer with their own tape errors (seeded by the site).
         let cal = a.out.join("calibration").join(&name);

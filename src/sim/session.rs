@@ -122,6 +122,35 @@ fn search_mode(m: scene::SearchMode) -> (u16, SearchMode) {
     }
 }
 
+/// Version of the simulated world: bumped whenever the simulator's code changes what a scene
+/// produces (2: the room's clutter and the per-visit phase shift, issue 12 item 9). Part of
+/// [`scene_fingerprint`], so that a session simulated by an older world is never reused as if
+/// it were this one's.
+pub const WORLD_VERSION: u32 = 2;
+
+/// A fingerprint of what a session of `scene` is: the world version, the crate version and
+/// the whole scene (as JSON), hashed with 64-bit FNV-1a (a cache key, not a security
+/// measure). Runners that reuse finished sessions write it into their `.done` marker and
+/// reuse a session only when it matches ([`finished_as`]).
+pub fn scene_fingerprint(scene: &Scene) -> String {
+    let text = serde_json::to_string(scene).unwrap_or_default();
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for b in text.bytes() {
+        h ^= u64::from(b);
+        h = h.wrapping_mul(0x0100_0000_01b3);
+    }
+    format!(
+        "tagsight {} world {WORLD_VERSION} scene {h:016x}",
+        env!("CARGO_PKG_VERSION")
+    )
+}
+
+/// Whether the `.done` marker `done` says its session was simulated from `scene` by this
+/// world ([`scene_fingerprint`]); a missing, unreadable or different marker is `false`.
+pub fn finished_as(done: &Path, scene: &Scene) -> bool {
+    std::fs::read_to_string(done).is_ok_and(|t| t.trim() == scene_fingerprint(scene))
+}
+
 /// Simulates `scene` into `out` (created if missing). `label` is what the manifest calls the
 /// scene (its name or file).
 ///
@@ -427,5 +456,29 @@ impl Drop for VideoPipeline {
     /// on their own.
     fn drop(&mut self) {
         self.cancel.store(true, Ordering::Relaxed);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_session_is_reused_only_for_the_scene_and_world_it_was_made_from() {
+        let scene = Scene::shipped("conveyor").unwrap();
+        let dir = tempfile::tempdir().unwrap();
+        let done = dir.path().join("s.done");
+        assert!(!finished_as(&done, &scene), "no marker");
+        std::fs::write(&done, b"").unwrap();
+        assert!(!finished_as(&done, &scene), "an old empty marker");
+        std::fs::write(&done, scene_fingerprint(&scene)).unwrap();
+        assert!(finished_as(&done, &scene));
+        let mut other = scene.clone();
+        if let Some(c) = &mut other.clutter {
+            c.mu_max = 0.5;
+        }
+        assert_ne!(scene_fingerprint(&scene), scene_fingerprint(&other));
+        assert!(!finished_as(&done, &other), "another room");
+        assert!(scene_fingerprint(&scene).contains(&format!("world {WORLD_VERSION}")));
     }
 }
