@@ -606,8 +606,14 @@ pub const R420_MODES: [RfMode; 5] = [
 pub const R420_AUTOSET_MODES: [u16; 5] = [1000, 1002, 1003, 1004, 1005];
 
 /// The fixed mode every AutoSet identifier is modelled as: 2, Dense Reader M4, what AutoSet Dense
-/// settles on in a dense field. Assumption (no public source); choose a fixed mode explicitly to
-/// avoid it.
+/// settles on in a dense field. Impinj documents mode 1000 as "listens to RF environment before
+/// selecting reader mode 1 to 5" (support.impinj.com, "Reader Modes (RF Modes) Made Easy") and
+/// publishes no more of the algorithm, so which of 1-5 it picks in a quiet field is unknown: in
+/// 40-tag scenes mode 1 reads each tag every 60 ms, mode 4 every 92 ms, mode 2 every 220 ms
+/// (`forty_tags_interval_against_thesis`); the thesis' 0.08 s (§3.4.5) lies between the two
+/// fast modes AutoSet may pick in a quiet room, and mode 2 cannot reach it (3.76 ms a slot,
+/// ≥ 150 ms for 40 reads). Assumption kept: a gantry shares its hall with other readers;
+/// choose a fixed mode explicitly to avoid it (issue 12 item 6).
 pub const AUTOSET_EFFECTIVE_MODE: u16 = 2;
 
 /// The mode the reader effectively runs for `mode_identifier` (AutoSet → [`AUTOSET_EFFECTIVE_MODE`]).
