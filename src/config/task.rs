@@ -213,6 +213,14 @@ pub struct FocusParams {
     /// samples (when more than `samples_n`) and scores it over the last `samples_n`; ours,
     /// 0..=1000 (default 0: the score's window).
     pub chain_samples: u32,
+    /// `coherence_run_samples`: `rf-focus-coherent` holds the multipath phase φ_m of its score
+    /// over at most this many consecutive samples (a room's multipath changes with the tag's
+    /// position), 0..=1000 (default 0: over the whole window; ours).
+    pub coherence_run_samples: u32,
+    /// `coherence_per_antenna`: `rf-focus-coherent` gives each antenna its own φ_m instead of
+    /// one shared by both (the thesis' dual-antenna hypothesis, Sec. 3.4.5, dropped; default
+    /// false; ours).
+    pub coherence_per_antenna: bool,
     /// `max_speed_mps`: when positive, the bound between two samples Δt apart is
     /// max(δ_P, v Δt), for tags read less often than the thesis' 0.08 s; 0 keeps the fixed
     /// δ_P, 0..=100 m/s (default 0).
@@ -261,6 +269,8 @@ impl Default for FocusParams {
             roi_m: None,
             roi_rule: None,
             chain_samples: 0,
+            coherence_run_samples: 0,
+            coherence_per_antenna: false,
             max_speed_mps: 0.0,
             same_channel: true,
             forget_after_s: 2.0,
@@ -796,6 +806,12 @@ fn validate_spec(
             c.range_u64(
                 &format!("{pkey}.chain_samples"),
                 u64::from(p.chain_samples),
+                0,
+                1000,
+            );
+            c.range_u64(
+                &format!("{pkey}.coherence_run_samples"),
+                u64::from(p.coherence_run_samples),
                 0,
                 1000,
             );

@@ -193,6 +193,10 @@ pub fn tracker_params(p: &FocusParams) -> TrackerParams {
         roi_m: p.roi_m,
         roi_rule: p.roi_rule,
         chain_samples: p.chain_samples as usize,
+        coherence: crate::fusion::focus::coherence::CoherenceModel {
+            per_antenna: p.coherence_per_antenna,
+            run_samples: p.coherence_run_samples as usize,
+        },
     }
 }
 

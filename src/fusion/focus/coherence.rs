@@ -48,17 +48,43 @@ pub struct CoherenceStep {
     pub distances_m: Option<[f64; 2]>,
 }
 
+/// How C models the multipath phase φ_m (ours). The default is the module documentation's:
+/// one φ_m per channel over the whole window, shared by both antennas.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(default)]
+pub struct CoherenceModel {
+    /// One φ_m per antenna and channel instead of one shared by both (drops the thesis'
+    /// dual-antenna hypothesis, Sec. 3.4.5: two antennas 20-50 cm apart see different room
+    /// reflections).
+    pub per_antenna: bool,
+    /// φ_m is held over at most this many consecutive steps of the window (blocks of `k`
+    /// steps, each channel's residuals in a block explained by their own φ_m); 0: over the
+    /// whole window. A room's multipath phase changes with the tag's position, so a true
+    /// tag's residuals drift over a long window.
+    pub run_samples: usize,
+}
+
 /// C of the module documentation, in [0, 1]; 0 when no run has [`MIN_RUN`] samples. A sample
 /// lacking an offset counts as a step without a proposal.
 pub fn trajectory_coherence(steps: &[CoherenceStep]) -> f64 {
-    // channel -> both antennas' residuals; few distinct channels, so a small vector.
-    let mut runs: Vec<(u16, Vec<f64>)> = Vec::new();
+    trajectory_coherence_with(steps, CoherenceModel::default())
+}
+
+/// C with the multipath phase modelled as `model` says: the residuals are grouped by
+/// (channel, antenna when `per_antenna`, block of `run_samples` steps when non-zero), each
+/// group explained by its own constant, `C = Σ_groups max_φ Σ |cos(r − φ)| / (residuals +
+/// missing)`. Groups of fewer than [`MIN_RUN`] steps are left out. The default model is
+/// [`trajectory_coherence`].
+pub fn trajectory_coherence_with(steps: &[CoherenceStep], model: CoherenceModel) -> f64 {
+    // (channel, antenna or 0, block) -> residuals; few groups, so a small vector.
+    let mut runs: Vec<((u16, usize, usize), Vec<f64>)> = Vec::new();
     let mut missing = 0usize;
-    for s in steps {
+    for (l, s) in steps.iter().enumerate() {
         let Some(d) = s.distances_m else {
             missing += 2;
             continue;
         };
+        let block = l.checked_div(model.run_samples).unwrap_or(0);
         for (k, a) in s.sample.antennas.iter().enumerate() {
             let Some(offset) = a.offset_rad else {
                 missing += 1;
@@ -69,15 +95,21 @@ pub fn trajectory_coherence(steps: &[CoherenceStep]) -> f64 {
                 missing += 1;
                 continue;
             }
-            match runs.iter_mut().find(|(ch, _)| *ch == a.channel) {
+            let key = (a.channel, if model.per_antenna { k } else { 0 }, block);
+            match runs.iter_mut().find(|(g, _)| *g == key) {
                 Some((_, v)) => v.push(r),
-                None => runs.push((a.channel, vec![r])),
+                None => runs.push((key, vec![r])),
             }
         }
     }
+    // A shared group of n steps holds 2n residuals (one per antenna), a per-antenna one n.
+    let min_len = if model.per_antenna {
+        MIN_RUN
+    } else {
+        2 * MIN_RUN
+    };
     let (mut sum, mut count) = (0.0, missing);
-    // A run of n steps holds 2n residuals (one per antenna).
-    for (_, v) in runs.iter().filter(|(_, v)| v.len() >= 2 * MIN_RUN) {
+    for (_, v) in runs.iter().filter(|(_, v)| v.len() >= min_len) {
         if let Some(m) = maximise_abs_cos_sum(v) {
             sum += m.value;
             count += v.len();
@@ -150,6 +182,49 @@ mod tests {
         // Hand-worked: over 20 steps the residual of antenna 1 sweeps 4π·f·0.076/c ≈ 2.9 rad,
         // antenna 2's 2.2 rad: far from constant.
         assert!(c < 0.85, "{c}");
+    }
+
+    #[test]
+    fn per_antenna_and_blocked_models_explain_what_the_shared_one_cannot() {
+        let dist = |i: usize| [1.7 + 0.004 * i as f64, 1.7 - 0.003 * i as f64];
+        let steps = |mp: &dyn Fn(usize) -> [f64; 2]| -> Vec<CoherenceStep> {
+            (0..20)
+                .map(|i| CoherenceStep {
+                    sample: sample(dist(i), mp(i), 5),
+                    distances_m: Some(dist(i)),
+                })
+                .collect()
+        };
+        let shared = CoherenceModel::default();
+        let per_antenna = CoherenceModel {
+            per_antenna: true,
+            run_samples: 0,
+        };
+        let blocks_of_10 = CoherenceModel {
+            per_antenna: false,
+            run_samples: 10,
+        };
+        // Antennas 0.6 rad apart: cos(0.3) shared (hand-worked above), 1 per antenna.
+        let split = steps(&|_| [0.7, 0.1]);
+        assert!((trajectory_coherence_with(&split, shared) - 0.3f64.cos()).abs() < 1e-9);
+        assert!((trajectory_coherence_with(&split, per_antenna) - 1.0).abs() < 1e-9);
+        // The default model is trajectory_coherence.
+        assert_eq!(
+            trajectory_coherence_with(&split, shared),
+            trajectory_coherence(&split)
+        );
+        // φ_m jumps by 1.0 rad halfway (the tag moved into another part of the room's
+        // multipath): one constant over 20 steps leaves cos(0.5); blocks of 10 explain each
+        // half with its own.
+        let jump = steps(&|i| if i < 10 { [0.2, 0.2] } else { [1.2, 1.2] });
+        assert!((trajectory_coherence_with(&jump, shared) - 0.5f64.cos()).abs() < 1e-9);
+        assert!((trajectory_coherence_with(&jump, blocks_of_10) - 1.0).abs() < 1e-9);
+        // Blocks shorter than MIN_RUN steps say nothing: with blocks of 2 nothing is left.
+        let tiny = CoherenceModel {
+            per_antenna: false,
+            run_samples: 2,
+        };
+        assert_eq!(trajectory_coherence_with(&jump, tiny), 0.0);
     }
 
     #[test]

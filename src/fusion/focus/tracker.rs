@@ -28,7 +28,7 @@ use std::sync::Arc;
 
 use crate::model::{Epc, Timestamp};
 
-use super::coherence::{trajectory_coherence, CoherenceStep};
+use super::coherence::{trajectory_coherence_with, CoherenceModel, CoherenceStep};
 use super::observation::{
     dual_sample, AntennaPair, DualSample, GeometryError, Proposal, SampleSkip, TagObservation,
 };
@@ -72,6 +72,9 @@ pub struct FocusParams {
     /// samples and scored over the last N (ours; 0 or N: the window of the score). More
     /// samples tell parallel objects apart, whose distances change alike over N alone.
     pub chain_samples: usize,
+    /// `rf-focus-coherent` only: how C models the multipath phase (default: one per channel
+    /// over the window, shared by both antennas).
+    pub coherence: CoherenceModel,
     /// How steps outside `roi_m` count; `None`: the method's
     /// [`default_roi_rule`](Method::default_roi_rule).
     pub roi_rule: Option<RoiRule>,
@@ -89,6 +92,7 @@ impl Default for FocusParams {
             roi_m: None,
             roi_rule: None,
             chain_samples: 0,
+            coherence: CoherenceModel::default(),
         }
     }
 }
@@ -581,7 +585,8 @@ impl FocusTracker {
         if self.method == Method::RfFocusCoherent {
             let all: Vec<&StoredSample> = track.samples.iter().collect();
             // The chain is chosen over up to `chain_samples` samples, scored over the last N.
-            let (window_coherence, chain) = best_coherent_chain(&all, reach_m, speed);
+            let model = self.params.coherence;
+            let (window_coherence, chain) = best_coherent_chain(&all, reach_m, speed, model);
             let samples = all.get(len - n..).unwrap_or_default();
             let chain = chain.get(len - n..).unwrap_or_default();
             let roi = self.params.roi_m;
@@ -590,7 +595,7 @@ impl FocusTracker {
             let coherence_of = |chain: &[Option<usize>]| {
                 let mut steps = Vec::with_capacity(n);
                 fill_steps(&mut steps, samples, chain);
-                trajectory_coherence(&steps)
+                trajectory_coherence_with(&steps, model)
             };
             let last_n = || {
                 if len == n || window_coherence <= 0.0 {
@@ -720,6 +725,7 @@ fn best_coherent_chain(
     samples: &[&StoredSample],
     reach_m: f64,
     max_speed_mps: f64,
+    model: CoherenceModel,
 ) -> (f64, Vec<Option<usize>>) {
     let n = samples.len();
     let mid = n / 2;
@@ -753,7 +759,7 @@ fn best_coherent_chain(
             &mut chain,
         );
         fill_steps(&mut steps, samples, &chain);
-        let c = trajectory_coherence(&steps);
+        let c = trajectory_coherence_with(&steps, model);
         if c > best.0 {
             best = (c, chain.clone());
         }
