@@ -176,8 +176,8 @@ fn with_task(task: &str) -> (tempfile::TempDir, PathBuf) {
 
 /// A task kind this build cannot run live: `check-config` refuses it as `run` does, both exit
 /// 78 (a unit's `ExecStartPre` must not pass what `Restart=on-failure` would then loop on).
-/// An `mvo` task runs only over a session with a known path (`poses.csv`) until visual
-/// odometry exists.
+/// An `mvo` task live runs visual odometry, which needs the antennas' offsets from the camera:
+/// given the conveyor's antenna file (belt frame), it is refused.
 #[test]
 fn a_task_kind_run_refuses_fails_check_config_and_run_with_78() {
     for kind in ["mvo", "orien3d"] {
@@ -186,7 +186,7 @@ fn a_task_kind_run_refuses_fails_check_config_and_run_with_78() {
             _ => "\n[[tasks]]\nkind = \"orien3d\"\nparams = { arrays = [[\"E2801170000000000000000C\", \"E2801170000000000000000D\"]] }\n",
         };
         let expected = match kind {
-            "mvo" => "an mvo task needs the antennas' path".to_owned(),
+            "mvo" => "visual odometry needs the antennas' offsets from the camera".to_owned(),
             _ => format!("`{kind}` task is not implemented"),
         };
         let (_dir, path) = with_task(task);

@@ -216,3 +216,109 @@ fn locate_on_a_simulated_cart_with_its_path_finds_every_tag() {
     assert!(!out.status.success());
     assert!(stderr.contains("no poses.csv"), "{stderr}");
 }
+
+/// Floor of the VO route's mean 3-D error, metres. Measured on 4 s of this seed (debug build,
+/// single-threaded, two runs): 0.53 m over 7 of 8 tags, 1.01 m over 2 of 8 (a VO run is not
+/// bit-for-bit repeatable, and RF-MVO on it is not yet accurate: docs/RESULTS.md). A broken
+/// route (wrong frame, scale or time) is off by metres or publishes nothing.
+const MAX_VO_MEAN_ERROR_M: f64 = 1.5;
+/// Floor of |γ*/Γ − 1| (measured there: 0.03 and 0.03; 0.16 on 5 s of this seed, 0.21 on a
+/// 10 s pass of seed 11).
+const MAX_VO_SCALE_ERROR_RELATIVE: f64 = 0.35;
+/// Fewest tags of the 8 with an estimate (measured: 7 and 2).
+const MIN_VO_TAGS: usize = 2;
+
+/// Runs `tagsight ARGS...` with VO single-threaded (apex-solver's rayon pool and OpenCV), as
+/// tests/vo.rs runs it: the bundle adjustment's sums then come in one order on every machine.
+fn tagsight_single_threaded(args: &[&str]) -> std::process::Output {
+    std::process::Command::new(env!("CARGO_BIN_EXE_tagsight"))
+        .args(args)
+        .env("RAYON_NUM_THREADS", "1")
+        .env("OPENCV_FOR_THREADS_NUM", "1")
+        .env("RUST_LOG", "warn")
+        .stdin(std::process::Stdio::null())
+        .output()
+        .expect("run tagsight")
+}
+
+/// The VO route (issue 13): `eval --pose-source vo` on a 4 s simulated cart ignores its
+/// poses.csv, runs visual odometry on the video inside the `mvo` task (the shipped example
+/// calibration: intrinsics by Zhang on rendered views, antenna offsets by tape), searches γ,
+/// and publishes a finite position per tag with a scale. The floors are generous (measured on
+/// this seed, debug build, and stated in docs/RESULTS.md): they catch a broken route, not a
+/// less accurate one.
+#[test]
+fn eval_with_visual_odometry_publishes_finite_positions_and_a_scale() {
+    let tmp = tempfile::tempdir().unwrap();
+    let session = tmp.path().join("cart");
+    let out = tagsight(&[
+        "simulate",
+        "cart",
+        "--out",
+        session.to_str().unwrap(),
+        "--duration",
+        "4",
+        "--seed",
+        "5",
+    ]);
+    assert_success(&out, "simulate cart");
+    let config = Path::new(env!("CARGO_MANIFEST_DIR")).join("config/cart.toml");
+    let ev = tmp.path().join("eval");
+    let out = tagsight_single_threaded(&[
+        "eval",
+        session.to_str().unwrap(),
+        "--config",
+        config.to_str().unwrap(),
+        "--pose-source",
+        "vo",
+        "--out",
+        ev.to_str().unwrap(),
+    ]);
+    assert_success(&out, "eval --pose-source vo");
+    let report = read_json(&ev.join("report.json"));
+    eprintln!(
+        "vo route: mean {} m, scale error {} ({} relative), vo {}",
+        report["mean_error_m"], report["scale_error"], report["run"]["vo"]["scale_error_relative"],
+        report["run"]["vo"]
+    );
+    assert_eq!(report["run"]["pose_source"], "vo", "{}", report["run"]);
+    let counters = &report["run"]["counters"];
+    let frames = counters["frames"].as_u64().unwrap();
+    assert_eq!(frames, 120, "{counters}");
+    assert!(
+        counters["vo_tracked"].as_u64().unwrap() as f64 >= 0.9 * frames as f64,
+        "{counters}"
+    );
+    let tags = report["tags"].as_array().unwrap();
+    assert_eq!(tags.len(), 8);
+    let located: Vec<&Value> = tags.iter().filter(|t| !t["estimate_m"].is_null()).collect();
+    assert!(located.len() >= MIN_VO_TAGS, "{} tags located: {report}", located.len());
+    for t in located {
+        let p = t["estimate_m"].as_array().unwrap();
+        assert!(p.iter().all(|v| v.as_f64().is_some_and(f64::is_finite)), "{t}");
+        let scale = t["scale"].as_f64().unwrap();
+        assert!(scale.is_finite() && scale > 0.0, "{t}");
+        assert!(t["hdop"].as_f64().is_some_and(f64::is_finite), "{t}");
+    }
+    let vo = &report["run"]["vo"];
+    let true_scale = vo["true_scale"].as_f64().unwrap();
+    assert!(true_scale.is_finite() && true_scale > 0.0, "{vo}");
+    // Floors (module doc): a broken route (wrong frame, wrong scale, NaN) is off by metres.
+    let mean = report["mean_error_m"].as_f64().unwrap();
+    assert!(mean < MAX_VO_MEAN_ERROR_M, "mean 3-D error {mean} m");
+    let rel = vo["scale_error_relative"].as_f64().unwrap();
+    assert!(rel < MAX_VO_SCALE_ERROR_RELATIVE, "relative scale error {rel}");
+
+    // pose_source = "vo" without the calibration VO needs: refused by check-config (78).
+    let bad = tmp.path().join("vo.toml");
+    std::fs::write(
+        &bad,
+        "[reader]\naddress = \"127.0.0.1\"\nantennas = [1, 2]\n[camera]\n[[tasks]]\n\
+         kind = \"mvo\"\nantennas = [1, 2]\n[tasks.params]\npose_source = \"vo\"\n",
+    )
+    .unwrap();
+    let out = tagsight(&["check-config", bad.to_str().unwrap()]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(78), "{stderr}");
+    assert!(stderr.contains("tasks[0].calibration.camera"), "{stderr}");
+}

@@ -50,6 +50,10 @@ pub struct EvalArgs {
     /// Where report.json, roc.png and error_cdf.png go (created if missing).
     #[arg(long, value_name = "DIR")]
     pub out: PathBuf,
+    /// An mvo task's pose source, replacing its `pose_source`: `poses`, `vo` (visual
+    /// odometry even when the session has a poses.csv, so both can be compared), `auto`.
+    #[arg(long, value_name = "SOURCE", value_parser = super::locate::parse_pose_source)]
+    pub pose_source: Option<crate::config::MvoPoseSource>,
     /// Also write the session's video with what the task decided drawn on it (boxes, EPC
     /// labels, green in the ROI / red not, trajectory trails), MJPG AVI.
     #[arg(long, value_name = "FILE")]
@@ -234,7 +238,10 @@ fn is_mvo_eval(cfg: &Config, name: Option<&str>) -> bool {
 /// ([`super::locate::locate`]), each tag's final position against the truth
 /// ([`crate::eval::mvo::evaluate_positions`]); DIR/report.json, one JSON line on stdout.
 fn run_mvo(args: &EvalArgs, cfg: Config) -> Result<(), CliError> {
-    let cfg = super::locate::only_mvo_task(cfg, args.task.as_deref())?;
+    let cfg = super::locate::with_pose_source(
+        super::locate::only_mvo_task(cfg, args.task.as_deref())?,
+        args.pose_source,
+    );
     let task = cfg.tasks[0].clone();
     let truth = read_truth(&args.session).map_err(|e| CliError::Eval(e.to_string()))?;
     if truth.tags.is_empty() {
@@ -246,15 +253,53 @@ fn run_mvo(args: &EvalArgs, cfg: Config) -> Result<(), CliError> {
     let (positions, counters) = super::locate::locate(&args.session, &cfg, &args.config)?;
     let latency = (counters.arrays_located > 0)
         .then(|| counters.locate_ns as f64 / 1e6 / counters.arrays_located as f64);
-    // The pose source is the session's metric poses.csv: γ = 1.
-    let mut report = crate::eval::mvo::evaluate_positions(&truth, &positions, 1.0, latency);
+    let mut vo_run = serde_json::Value::Null;
+    let mut report = if counters.pose_source == "vo" {
+        // Positions in the VO map's anchor camera frame: into the world through the true
+        // camera pose at the anchor; γ_true from the VO path against the true one (Eq. 4.33).
+        use crate::eval::mvo::{positions_in_world, true_vo_scale, vo_frame_to_world};
+        let anchor = counters.vo_anchor_utc_ns;
+        let to_world = anchor.and_then(|a| vo_frame_to_world(&truth, a));
+        let scale = true_vo_scale(&truth, &counters.vo_path);
+        let (world, stale) = match (anchor, &to_world) {
+            (Some(a), Some(t)) => positions_in_world(&positions, t, a),
+            _ => (Vec::new(), positions.len()),
+        };
+        vo_run = serde_json::json!({
+            "anchor_utc_ns": anchor,
+            "true_scale": scale.map(|s| s.0),
+            "path_ate_m": scale.map(|s| s.1),
+            "path_poses": counters.vo_path.len(),
+            "positions_of_older_maps": stale,
+            "vo_ms_per_frame": (counters.frames > 0)
+                .then(|| counters.vo_ns as f64 / 1e6 / counters.frames as f64),
+        });
+        // No true scale (no path): scale_error is then against γ = NaN, left out below.
+        let mut r = crate::eval::mvo::evaluate_positions(
+            &truth,
+            &world,
+            scale.map_or(f64::NAN, |s| s.0),
+            latency,
+        );
+        if r.scale_error.is_some_and(|e| !e.is_finite()) {
+            r.scale_error = None;
+        }
+        // |γ*/Γ − 1|, free of the VO unit's size.
+        vo_run["scale_error_relative"] =
+            serde_json::json!(r.scale_error.zip(scale).map(|(e, s)| e / s.0));
+        r
+    } else {
+        // The pose source is the session's metric poses.csv: γ = 1.
+        crate::eval::mvo::evaluate_positions(&truth, &positions, 1.0, latency)
+    };
     report.config = serde_json::json!({
         "file": args.config.display().to_string(),
         "task": task.to_file(),
     });
     report.run = serde_json::json!({
         "session": args.session.display().to_string(),
-        "pose_source": "poses.csv",
+        "pose_source": if counters.pose_source == "vo" { "vo" } else { "poses.csv" },
+        "vo": vo_run,
         "counters": counters,
     });
     std::fs::create_dir_all(&args.out).map_err(CliError::Output)?;
@@ -268,6 +313,7 @@ fn run_mvo(args: &EvalArgs, cfg: Config) -> Result<(), CliError> {
         "median_error_m": report.median_error_m,
         "per_axis_error_m": report.per_axis_error_m,
         "scale_error": report.scale_error,
+        "pose_source": report.run["pose_source"],
         "latency_ms_per_array": report.latency_ms_per_array,
         "tags": report.tags.len(),
         "missed": report.missed,

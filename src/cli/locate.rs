@@ -14,14 +14,19 @@
 //! `poses.csv` no camera and no configuration file are needed: the task's antennas are the
 //! ports the file places, the reader mode is Max Throughput (mode 0, the thesis' Table 4.2;
 //! `--pr-ask` for the others), and `--boresight` / `--up` give the world frame's directions.
-//! With `--config`, its first `mvo` task is run (or `--task NAME`), alone.
+//! With `--config`, its first `mvo` task is run (or `--task NAME`), alone; `--pose-source vo`
+//! runs it on monocular visual odometry (the session's video, the config's camera and
+//! antenna-offset calibration) even when the session has a `poses.csv`, `--pose-source poses`
+//! insists on the file (default: the task's `pose_source`). With visual odometry the positions
+//! are in the camera frame of the VO map's first tracked frame (`frame` in positions.json:
+//! x right, y down, z forward, metres at the searched scale γ*).
 
 use std::path::{Path, PathBuf};
 
 use serde::Serialize;
 
 use super::CliError;
-use crate::config::{Config, TaskKind};
+use crate::config::{Config, MvoPoseSource, TaskKind, TaskSpec};
 use crate::daemon::collect::replay_results;
 use crate::daemon::mvo::MvoTaskCounters;
 use crate::results::{Position, PositionFamily, TaskResult};
@@ -47,12 +52,42 @@ pub struct LocateArgs {
     /// Without --config: up in the poses' world frame, `x,y,z`.
     #[arg(long, value_name = "X,Y,Z", default_value = "0,-1,0", value_parser = parse_vector)]
     pub up: [f64; 3],
+    /// With --config: where the antenna positions come from, replacing the task's
+    /// `pose_source`: `poses` (the session's poses.csv), `vo` (visual odometry on its video,
+    /// even when it has a poses.csv), `auto` (poses.csv when present).
+    #[arg(long, value_name = "SOURCE", value_parser = parse_pose_source)]
+    pub pose_source: Option<MvoPoseSource>,
     /// Without --config: the thesis' lowest-HDOP choice (Sec. 4.5) instead of the whole track.
     #[arg(long)]
     pub lowest_hdop: bool,
     /// Without --config: the reader ran a PR-ASK mode (phases mod π, sign-reversed).
     #[arg(long)]
     pub pr_ask: bool,
+}
+
+/// `--pose-source`.
+///
+/// # Errors
+/// A word other than `auto`, `poses`, `vo`.
+pub fn parse_pose_source(s: &str) -> Result<MvoPoseSource, String> {
+    match s {
+        "auto" => Ok(MvoPoseSource::Auto),
+        "poses" => Ok(MvoPoseSource::Poses),
+        "vo" => Ok(MvoPoseSource::Vo),
+        _ => Err(format!("expected auto, poses or vo, got `{s}`")),
+    }
+}
+
+/// `cfg`'s mvo tasks with `pose_source` replaced (`--pose-source`).
+pub fn with_pose_source(mut cfg: Config, source: Option<MvoPoseSource>) -> Config {
+    if let Some(src) = source {
+        for t in &mut cfg.tasks {
+            if let TaskSpec::Mvo { params, .. } = &mut t.spec {
+                params.pose_source = src;
+            }
+        }
+    }
+    cfg
 }
 
 fn parse_vector(s: &str) -> Result<[f64; 3], String> {
@@ -91,6 +126,10 @@ pub struct LocatedTag {
 /// positions.json.
 #[derive(Debug, Clone, Serialize)]
 pub struct Located {
+    /// `"poses"` (the poses' world frame) or `"vo"`.
+    pub pose_source: String,
+    /// The frame the positions are in.
+    pub frame: String,
     /// Each tag's final position, by EPC.
     pub tags: Vec<LocatedTag>,
     /// What the task counted.
@@ -204,7 +243,18 @@ pub fn locate(
 
 /// positions.json's content.
 pub fn located(positions: &[Position], counters: MvoTaskCounters) -> Located {
+    let vo = counters.pose_source == "vo";
     Located {
+        pose_source: counters.pose_source.clone(),
+        frame: match (vo, counters.vo_anchor_utc_ns) {
+            (true, Some(t)) => format!(
+                "the camera frame of the visual-odometry map's first tracked frame (UTC ns \
+                 {t}): x right, y down, z forward, origin at its centre, metres at the \
+                 searched scale"
+            ),
+            (true, None) => "visual odometry never tracked: no frame".to_owned(),
+            (false, _) => "the world frame of poses.csv, metres".to_owned(),
+        },
         tags: positions
             .iter()
             .map(|p| LocatedTag {
@@ -241,7 +291,10 @@ pub fn located(positions: &[Position], counters: MvoTaskCounters) -> Located {
 pub fn run(args: &LocateArgs) -> Result<(), CliError> {
     let (cfg, path) = match &args.config {
         Some(p) => (
-            only_mvo_task(Config::load(p)?, args.task.as_deref())?,
+            with_pose_source(
+                only_mvo_task(Config::load(p)?, args.task.as_deref())?,
+                args.pose_source,
+            ),
             p.clone(),
         ),
         None => (
@@ -259,7 +312,8 @@ pub fn run(args: &LocateArgs) -> Result<(), CliError> {
         "{}",
         serde_json::json!({"positions": file, "tags": out.tags.len(),
             "reads": out.counters.reads, "reads_used": out.counters.reads_used,
-            "published": out.counters.published})
+            "published": out.counters.published, "pose_source": out.pose_source,
+            "vo_tracked": out.counters.vo_tracked, "frames": out.counters.frames})
     );
     Ok(())
 }

@@ -323,7 +323,7 @@ pub async fn replay(
     let capture_losses = session.rfid_stats().losses();
     let video = if no_video {
         VideoMode::Skip
-    } else if app::needs_frames(&cfg) {
+    } else if app::needs_frames_for_session(&cfg, Some(dir)) {
         VideoMode::Decode
     } else {
         VideoMode::TimesOnly

@@ -319,6 +319,54 @@ pub struct MvoParams {
     /// it, Eq. 4.28), a non-zero vector not parallel to `boresight` (default [0, -1, 0]: the
     /// OpenCV camera frame's y points down).
     pub up: [f64; 3],
+    /// `max_step_m`: the farthest an antenna moves between two consecutive reads of a tag,
+    /// metres, Eq. 4.9's bound on γ (used only when γ is searched: visual odometry), > 0 and
+    /// <= 10 (default 0.04: the thesis' 40 cm/s at 10 reads/s). The bound is taken over the
+    /// VO path's own steps, so a path whose frame-to-frame error reaches a few centimetres
+    /// needs that much more.
+    pub max_step_m: f64,
+    /// `vo_smoothing_s`: half-width of the window over which the visual-odometry camera
+    /// positions are smoothed (a least-squares line through the poses within it, at each
+    /// pose's instant), seconds, 0..=2 (default 0.2; 0: the poses as VO gives them). Reads then
+    /// wait that much longer for their positions.
+    pub vo_smoothing_s: f64,
+    /// `pose_source`: where each read's antenna position comes from: `"auto"` (a replayed
+    /// session's `poses.csv` when it has one, else visual odometry), `"poses"` (the session's
+    /// `poses.csv`, required), `"vo"` (monocular visual odometry on the camera frames, even
+    /// when a `poses.csv` exists; needs `calibration.camera` and `calibration.antennas`).
+    /// Default `"auto"`. With visual odometry the scale γ is searched (Eq. 4.7-4.12).
+    pub pose_source: MvoPoseSource,
+    /// `vo_boresight`: `boresight` for visual odometry, whose world frame is the camera frame
+    /// at the map's first tracked frame (x right, y down, z forward), a non-zero vector
+    /// (default [0, 0, 1]: antennas parallel to the camera's optical axis, Sec. 4.6).
+    pub vo_boresight: [f64; 3],
+    /// `vo_up`: `up` for visual odometry, in that camera frame, not parallel to
+    /// `vo_boresight` (default [0, -1, 0]).
+    pub vo_up: [f64; 3],
+}
+
+/// `pose_source` of an `mvo` task.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum MvoPoseSource {
+    /// The session's poses.csv when there is one, else visual odometry.
+    #[default]
+    Auto,
+    /// The session's poses.csv (a known metric path).
+    Poses,
+    /// Monocular visual odometry (`vision::vo`) on the camera frames.
+    Vo,
+}
+
+impl MvoPoseSource {
+    /// The name as written.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Auto => "auto",
+            Self::Poses => "poses",
+            Self::Vo => "vo",
+        }
+    }
 }
 
 /// `selection` of an `mvo` task.
@@ -348,6 +396,11 @@ impl Default for MvoParams {
             selection: MvoSelection::WholeTrack,
             boresight: [0.0, 0.0, 1.0],
             up: [0.0, -1.0, 0.0],
+            max_step_m: 0.04,
+            vo_smoothing_s: 0.2,
+            pose_source: MvoPoseSource::Auto,
+            vo_boresight: [0.0, 0.0, 1.0],
+            vo_up: [0.0, -1.0, 0.0],
         }
     }
 }
@@ -863,6 +916,18 @@ fn validate_spec(
         TaskKind::Mvo => {
             let p: MvoParams = params(t, key, c);
             validate_mvo(&p, &pkey, c);
+            if p.pose_source == MvoPoseSource::Vo {
+                for name in ["camera", "antennas"] {
+                    if t.calibration.entries().iter().all(|(k, v)| *k != name || v.is_none()) {
+                        c.push(
+                            format!("{key}.calibration.{name}"),
+                            "is required with pose_source = \"vo\" (visual odometry needs the \
+                             camera intrinsics and the antennas' offsets from the camera)"
+                                .to_string(),
+                        );
+                    }
+                }
+            }
             TaskSpec::Mvo {
                 params: p,
                 calibration: MvoCalibration {
@@ -947,6 +1012,14 @@ fn validate_mvo(p: &MvoParams, pkey: &str, c: &mut Check) {
         " deg",
     );
     c.positive_f64(&format!("{pkey}.scale_step"), p.scale_step, 10.0, "");
+    c.positive_f64(&format!("{pkey}.max_step_m"), p.max_step_m, 10.0, " m");
+    c.range_f64(
+        &format!("{pkey}.vo_smoothing_s"),
+        p.vo_smoothing_s,
+        0.0,
+        2.0,
+        " s",
+    );
     for (k, v) in [("scale_min", p.scale_min), ("scale_max", p.scale_max)] {
         if let Some(v) = v {
             c.positive_f64(&format!("{pkey}.{k}"), v, 1000.0, "");
@@ -1003,18 +1076,28 @@ fn validate_mvo(p: &MvoParams, pkey: &str, c: &mut Check) {
             );
         }
     }
-    let (b, u) = (p.boresight, p.up);
-    let cross = [
-        b[1] * u[2] - b[2] * u[1],
-        b[2] * u[0] - b[0] * u[2],
-        b[0] * u[1] - b[1] * u[0],
-    ];
-    let (nb, nu) = (norm(&b), norm(&u));
-    if nb > 1e-9 && nu > 1e-9 && norm(&cross) / (nb * nu) < 1e-3 {
-        c.push(
-            format!("{pkey}.up"),
-            "must not be parallel to boresight".to_string(),
-        );
+    for (bk, uk, b, u) in [
+        ("boresight", "up", p.boresight, p.up),
+        ("vo_boresight", "vo_up", p.vo_boresight, p.vo_up),
+    ] {
+        for (k, v) in [(bk, &b), (uk, &u)] {
+            let n = norm(v);
+            if k.starts_with("vo_") && !(n.is_finite() && n > 1e-9) {
+                c.push(
+                    format!("{pkey}.{k}"),
+                    format!("must be a finite non-zero vector, got {v:?}"),
+                );
+            }
+        }
+        let cross = [
+            b[1] * u[2] - b[2] * u[1],
+            b[2] * u[0] - b[0] * u[2],
+            b[0] * u[1] - b[1] * u[0],
+        ];
+        let (nb, nu) = (norm(&b), norm(&u));
+        if nb > 1e-9 && nu > 1e-9 && norm(&cross) / (nb * nu) < 1e-3 {
+            c.push(format!("{pkey}.{uk}"), format!("must not be parallel to {bk}"));
+        }
     }
 }
 

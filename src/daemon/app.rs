@@ -18,7 +18,7 @@ pub enum AppError {
     /// A task kind this build cannot run yet.
     #[error(
         "tasks[{index}] ({name}): the `{kind}` task is not implemented in this version of \
-         tagsight; `reads` and `focus` run today, and `mvo` over a session with poses.csv"
+         tagsight; `reads`, `focus` and `mvo` run today"
     )]
     NotImplemented {
         /// Its place in the list.
@@ -73,6 +73,19 @@ pub fn sync_settings(cfg: &Config) -> SyncSettings {
 /// # Errors
 /// [`AppError::Epcs`] for an EPC prefix the filter refuses.
 pub fn subscription(index: usize, t: &TaskConfig) -> Result<Subscription, AppError> {
+    subscription_with_frames(index, t, false)
+}
+
+/// [`subscription`], with every frame too for an `mvo` task running visual odometry
+/// (`vo_frames`).
+///
+/// # Errors
+/// As [`subscription`].
+pub fn subscription_with_frames(
+    index: usize,
+    t: &TaskConfig,
+    vo_frames: bool,
+) -> Result<Subscription, AppError> {
     let epcs = EpcFilter::from_hex_prefixes(t.epcs.iter().map(|p| p.as_str())).map_err(|e| {
         AppError::Epcs {
             index,
@@ -84,11 +97,17 @@ pub fn subscription(index: usize, t: &TaskConfig) -> Result<Subscription, AppErr
         TaskKindSpec::Focus { params, .. } => SyncMode::PerFrame {
             same_channel: params.same_channel,
         },
-        // RF-MVO takes every read (Sec. 4.3.1: an array is L consecutive reads).
+        // RF-MVO takes every read (Sec. 4.3.1: an array is L consecutive reads), and with
+        // visual odometry every frame too.
         TaskKindSpec::Mvo { .. } => SyncMode::EveryRead,
         TaskKindSpec::Orien3d { .. } => SyncMode::PerFrame {
             same_channel: false,
         },
+    };
+    let mode = if vo_frames && mode == SyncMode::EveryRead {
+        SyncMode::ReadsAndFrames
+    } else {
+        mode
     };
     Ok(Subscription {
         epcs,
@@ -137,8 +156,9 @@ pub fn build_tasks(
 }
 
 /// [`build_tasks`] for a replay of the session in `session` (`None`: live): an `mvo` task
-/// takes its pose source from the session's `poses.csv`; without a session (or without the
-/// file) it is refused, since visual odometry is not in this build.
+/// takes its pose source as its `pose_source` says ([`super::mvo::task_poses`]: the session's
+/// `poses.csv`, or visual odometry on the frames, which needs its camera and antenna-offset
+/// calibration).
 ///
 /// # Errors
 /// As [`build_tasks`], and [`AppError::Mvo`].
@@ -153,6 +173,7 @@ pub fn build_tasks_for_session(
     let mut example_files = Vec::new();
     for (index, t) in cfg.tasks.iter().enumerate() {
         let id = t.id;
+        let mut vo_frames = false;
         let factory: super::task::TaskFactory = match &t.spec {
             TaskKindSpec::Reads => {
                 let task = t.clone();
@@ -184,12 +205,11 @@ pub fn build_tasks_for_session(
                     source: Box::new(source),
                 };
                 super::mvo::check_calibration(t).map_err(err)?;
-                let poses = match session {
-                    Some(dir) => super::mvo::session_pose_source(dir, &t.antennas).map_err(err)?,
-                    None => {
-                        return Err(err(super::mvo::MvoTaskError::NoPoses(String::new())));
-                    }
-                };
+                let poses = super::mvo::task_poses(t, session).map_err(err)?;
+                if let super::mvo::TaskPoses::Vo(setup) = &poses {
+                    example_files.extend(setup.example_files.iter().cloned());
+                    vo_frames = true;
+                }
                 let shared = SharedMvoCounters::default();
                 let mode = cfg.reader.mode;
                 // Built once here so that bad parameters stop the start.
@@ -213,7 +233,7 @@ pub fn build_tasks_for_session(
         specs.push(TaskSpec {
             id,
             kind: t.kind().name().to_owned(),
-            subscription: subscription(index, t)?,
+            subscription: subscription_with_frames(index, t, vo_frames)?,
             factory,
             sink: sink(id),
         });
@@ -278,12 +298,22 @@ impl ResultSink for DiscardSink {
     }
 }
 
-/// Whether any task needs camera frames (with pixels).
+/// Whether any task needs camera frames (with pixels), live.
 pub fn needs_frames(cfg: &Config) -> bool {
-    // The mvo task places its reads with a session's poses.csv until visual odometry exists.
-    cfg.tasks
-        .iter()
-        .any(|t| t.kind().needs_camera() && t.kind() != crate::config::TaskKind::Mvo)
+    needs_frames_for_session(cfg, None)
+}
+
+/// Whether any task needs camera frames (with pixels) in a replay of `session` (`None`:
+/// live): a focus task always, an mvo task when it runs visual odometry (not with the
+/// session's poses.csv).
+pub fn needs_frames_for_session(cfg: &Config, session: Option<&std::path::Path>) -> bool {
+    cfg.tasks.iter().any(|t| match t.kind() {
+        crate::config::TaskKind::Mvo => matches!(
+            super::mvo::task_poses(t, session),
+            Ok(super::mvo::TaskPoses::Vo(_))
+        ),
+        k => k.needs_camera(),
+    })
 }
 
 /// Results into the publisher thread: live, dropped (and counted by the handle) when its

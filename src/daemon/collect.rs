@@ -67,7 +67,7 @@ impl ResultSink for VecSink {
 /// [`CollectError`]: the session, the tasks, or a thread.
 pub fn replay_results(dir: &Path, cfg: &Config) -> Result<Collected, CollectError> {
     let session = Session::open(dir)?;
-    let video = if app::needs_frames(cfg) {
+    let video = if app::needs_frames_for_session(cfg, Some(dir)) {
         VideoMode::Decode
     } else {
         VideoMode::TimesOnly

@@ -143,6 +143,12 @@ impl FocusSetupFiles {
             path: cal.antennas.clone(),
             why,
         };
+        if file.frame != crate::fusion::focus::calibration::antenna_file::ANTENNA_FILE_FRAME {
+            return Err(pair_err(format!(
+                "positions in the {:?} frame; a focus task needs them in the belt frame",
+                file.frame
+            )));
+        }
         let (first, second) = match ports {
             [a, b] => (*a, *b),
             _ => {

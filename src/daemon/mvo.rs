@@ -1,7 +1,19 @@
 //! The `mvo` task (RF-MVO, thesis ch. 4), a thin actor around [`crate::fusion::mvo`]: every
 //! synced read of its tags becomes an element of a virtual array (Sec. 4.3.1) placed by the
-//! task's [`PoseSource`] (a session's `poses.csv` today; visual odometry pushes camera poses
-//! into a [`PoseSource::Camera`]); as a tag's arrays complete, [`Locator::locate_tag`] runs
+//! task's [`PoseSource`]: a session's `poses.csv` (metric, γ = 1), or monocular visual
+//! odometry ([`VisualOdometry`], `pose_source = "vo"`, or `"auto"` without a `poses.csv`) run
+//! on every frame, whose camera poses go into a [`PoseSource::Camera`] with the calibrated
+//! antenna-camera offsets ΔX_{A,C} and `metric: false`, so that the locator searches the scale
+//! γ (Eq. 4.7-4.12). With VO, a read waits until the frame after it has a pose (it is placed
+//! between the two poses around it); reads outside a tracked span are skipped and counted
+//! (`pose_before_start`, `pose_gap`, `pose_after_end`); a tracking loss is counted by reason
+//! (`vo_lost`) and, when VO starts a new map (another frame and scale), the reads placed in
+//! the old one are dropped (`vo_map_changed`) and the tags start afresh. The VO frame is
+//! re-anchored at each map's first tracked frame: positions are in that camera's frame
+//! (x right, y down, z forward, origin at its centre), metres at γ*; the path's unit is put
+//! at the map's median depth there (ORB-SLAM's convention, Sec. 4.2), so γ ≈ the scene depth
+//! in metres and Eq. 4.12's Δγ = 0.1 grid is as coarse as in the thesis. As a tag's arrays
+//! complete, [`Locator::locate_tag`] runs
 //! again over all of them, and a [`Position`] is published whenever the tag's estimate
 //! improves (more array groups behind it, or as many with a lower HDOP). A last run per tag
 //! when the input ends ([`Task::finish`]). Reads that cannot be placed, array groups skipped
@@ -12,10 +24,17 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex};
 
-use nalgebra::{Unit, Vector3};
+use std::collections::VecDeque;
 
-use crate::config::{MvoParams, MvoSelection, ReaderMode, Task as TaskConfig, TaskSpec};
-use crate::fusion::mvo::pose::PoseSource;
+use nalgebra::{Unit, UnitQuaternion, Vector3};
+
+use crate::config::{
+    MvoParams, MvoPoseSource, MvoSelection, ReaderMode, Task as TaskConfig, TaskSpec,
+};
+use crate::fusion::focus::calibration::antenna_file::{AntennaFile, ANTENNA_FILE_CAMERA_FRAME};
+use crate::fusion::mvo::pose::{PoseSource, PoseTrack, TimedPose};
+use crate::vision::plane::CameraIntrinsics;
+use crate::vision::vo::{LostReason, TrackingState, VisualOdometry, VoConfig};
 use crate::fusion::mvo::{
     virtual_arrays, ArraySample, Geometry, Locator, MvoError, MvoSettings, PhaseModulus, Selection,
     TagEstimate,
@@ -39,6 +58,14 @@ pub const MAX_TAGS: usize = 4096;
 /// Most reads kept per (tag, antenna); older ones are dropped first (counted).
 pub const MAX_READS_PER_ANTENNA: usize = 20_000;
 
+/// Most reads waiting for the camera pose after them (visual odometry); past it the oldest
+/// is placed with the poses at hand (counted as it fares).
+pub const MAX_PENDING_READS: usize = 100_000;
+
+/// Most camera poses kept for the path the task reports at the end (the current map's;
+/// past it, every second one is dropped).
+pub const MAX_PATH_POSES: usize = 200_000;
+
 /// Why an `mvo` task cannot be built.
 #[derive(Debug, thiserror::Error)]
 pub enum MvoTaskError {
@@ -54,9 +81,21 @@ pub enum MvoTaskError {
     /// No pose source for the task.
     #[error(
         "an mvo task needs the antennas' path: a session with poses.csv (tagsight replay \
-         DIR --config, tagsight locate){0}; visual odometry is not in this build"
+         DIR --config, tagsight locate){0}, or visual odometry (calibration.camera and \
+         calibration.antennas: the camera intrinsics and the antennas' offsets from the camera)"
     )]
     NoPoses(String),
+    /// The antenna file is not in the camera frame, or lacks a port of the task.
+    #[error("{}: {why}", path.display())]
+    Offsets {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        why: String,
+    },
+    /// Visual odometry cannot start with the camera calibration.
+    #[error("visual odometry: {0}")]
+    Vo(String),
     /// The pose source cannot place one of the task's antennas.
     #[error("{}: no rows for antenna port {port} (the task's antennas: {ports:?})", path.display())]
     MissingAntenna {
@@ -80,8 +119,19 @@ pub enum MvoTaskError {
 /// The estimator's settings for an `mvo` task: the config's parameters (same names), the
 /// phases' period from the reader mode (mode 0, Max Throughput, is DSB-ASK: phases mod 2π as
 /// Eq. 4.3 has them, the thesis' Table 4.2 mode; the others are PR-ASK: mod π and
-/// sign-reversed, R420 notes), and γ = 1 for a metric pose source.
-pub fn mvo_settings(p: &MvoParams, mode: ReaderMode, known_scale: Option<f64>) -> MvoSettings {
+/// sign-reversed, R420 notes), γ = 1 for a metric pose source, and `vo_boresight`/`vo_up`
+/// in place of `boresight`/`up` with visual odometry (`vo`).
+pub fn mvo_settings(
+    p: &MvoParams,
+    mode: ReaderMode,
+    known_scale: Option<f64>,
+    vo: bool,
+) -> MvoSettings {
+    let (boresight, up) = if vo {
+        (p.vo_boresight, p.vo_up)
+    } else {
+        (p.boresight, p.up)
+    };
     let unit = |v: [f64; 3], fallback: Unit<Vector3<f64>>| {
         Unit::try_new(Vector3::from(v), 1e-12).unwrap_or(fallback)
     };
@@ -97,13 +147,14 @@ pub fn mvo_settings(p: &MvoParams, mode: ReaderMode, known_scale: Option<f64>) -
         stop_threshold_m: p.stop_threshold_m,
         initial_damping: p.initial_damping,
         known_scale,
+        max_step_m: p.max_step_m,
         phase_modulus: if pr_ask(mode) {
             PhaseModulus::Pi
         } else {
             PhaseModulus::TwoPi
         },
-        boresight: unit(p.boresight, Vector3::z_axis()),
-        up: unit(p.up, -Vector3::y_axis()),
+        boresight: unit(boresight, Vector3::z_axis()),
+        up: unit(up, -Vector3::y_axis()),
         selection: match p.selection {
             MvoSelection::LowestHdop => Selection::LowestHdop,
             MvoSelection::WholeTrack => Selection::WholeTrack,
@@ -139,6 +190,122 @@ pub fn session_pose_source(dir: &Path, ports: &[u16]) -> Result<PoseSource, MvoT
     let mut tracks = poses.antennas;
     tracks.retain(|p, _| ports.contains(p));
     Ok(PoseSource::Antennas(tracks))
+}
+
+/// What visual odometry needs: the camera's intrinsics and each antenna's offset from the
+/// camera in the camera frame (ΔX_{A,C}, Sec. 4.3.1), from the task's calibration files.
+#[derive(Debug, Clone, PartialEq)]
+pub struct VoSetup {
+    /// From `calibration.camera`.
+    pub intrinsics: CameraIntrinsics,
+    /// From `calibration.antennas` (frame `"camera"`), per task port, metres.
+    pub offsets_m: BTreeMap<u16, Vector3<f64>>,
+    /// Those of the two files marked `example = true`.
+    pub example_files: Vec<PathBuf>,
+}
+
+/// How the task places its reads.
+#[derive(Debug, Clone, PartialEq)]
+pub enum TaskPoses {
+    /// A known path (poses.csv).
+    Known(PoseSource),
+    /// Visual odometry on the frames.
+    Vo(VoSetup),
+}
+
+impl TaskPoses {
+    /// `"poses"` or `"vo"`.
+    pub fn name(&self) -> &'static str {
+        match self {
+            Self::Known(_) => "poses",
+            Self::Vo(_) => "vo",
+        }
+    }
+}
+
+/// The visual-odometry setup of task `t` from its calibration files.
+///
+/// # Errors
+/// [`MvoTaskError::NoPoses`] when a file is not named, [`MvoTaskError::Calibration`] when one
+/// does not load, [`MvoTaskError::Offsets`] for an antenna file not in the camera frame or
+/// without one of the task's ports.
+pub fn vo_setup(t: &TaskConfig) -> Result<VoSetup, MvoTaskError> {
+    let TaskSpec::Mvo { calibration, .. } = &t.spec else {
+        return Err(MvoTaskError::NotMvo(t.name.clone()));
+    };
+    let (Some(cam), Some(ants)) = (&calibration.camera, &calibration.antennas) else {
+        return Err(MvoTaskError::NoPoses(
+            " (visual odometry: calibration.camera and calibration.antennas are not both given)"
+                .into(),
+        ));
+    };
+    let camera = crate::vision::calibrate::CameraCalibration::load(cam).map_err(|e| {
+        MvoTaskError::Calibration {
+            path: cam.clone(),
+            why: e.to_string(),
+        }
+    })?;
+    let file = AntennaFile::load(ants).map_err(|e| MvoTaskError::Calibration {
+        path: ants.clone(),
+        why: e.to_string(),
+    })?;
+    if file.frame != ANTENNA_FILE_CAMERA_FRAME {
+        return Err(MvoTaskError::Offsets {
+            path: ants.clone(),
+            why: format!(
+                "positions in the {:?} frame; visual odometry needs the antennas' offsets from \
+                 the camera (frame = {ANTENNA_FILE_CAMERA_FRAME:?})",
+                file.frame
+            ),
+        });
+    }
+    let mut offsets_m = BTreeMap::new();
+    for port in &t.antennas {
+        let e = file.get(*port).ok_or_else(|| MvoTaskError::Offsets {
+            path: ants.clone(),
+            why: format!("no entry for antenna port {port} (the task's: {:?})", t.antennas),
+        })?;
+        offsets_m.insert(*port, Vector3::from(e.position_m));
+    }
+    let mut example_files = Vec::new();
+    if camera.example {
+        example_files.push(cam.clone());
+    }
+    if file.example() {
+        example_files.push(ants.clone());
+    }
+    Ok(VoSetup {
+        intrinsics: camera.intrinsics,
+        offsets_m,
+        example_files,
+    })
+}
+
+/// The pose source of task `t` (`pose_source`): a replayed session's `poses.csv`, or visual
+/// odometry; `auto` takes the file when the session has one.
+///
+/// # Errors
+/// As [`session_pose_source`] and [`vo_setup`]; live (`session = None`) with `poses`:
+/// [`MvoTaskError::NoPoses`].
+pub fn task_poses(t: &TaskConfig, session: Option<&Path>) -> Result<TaskPoses, MvoTaskError> {
+    let TaskSpec::Mvo { params, .. } = &t.spec else {
+        return Err(MvoTaskError::NotMvo(t.name.clone()));
+    };
+    let has_file = session
+        .is_some_and(|d| d.join(crate::source::replay::poses::POSES_CSV).is_file());
+    match (params.pose_source, session) {
+        (MvoPoseSource::Vo, _) => vo_setup(t).map(TaskPoses::Vo),
+        (MvoPoseSource::Poses, Some(dir)) => {
+            session_pose_source(dir, &t.antennas).map(TaskPoses::Known)
+        }
+        (MvoPoseSource::Poses, None) => Err(MvoTaskError::NoPoses(
+            " (pose_source = \"poses\" and no session)".into(),
+        )),
+        (MvoPoseSource::Auto, Some(dir)) if has_file => {
+            session_pose_source(dir, &t.antennas).map(TaskPoses::Known)
+        }
+        (MvoPoseSource::Auto, _) => vo_setup(t).map(TaskPoses::Vo),
+    }
 }
 
 /// Checks the optional calibration files of an `mvo` task (they must exist and be readable
@@ -202,6 +369,93 @@ pub struct MvoTaskCounters {
     pub arrays_located: u64,
     /// Time spent in the locator, summed over runs, ns (host monotonic clock).
     pub locate_ns: u64,
+    /// `"poses"` (a known path) or `"vo"` (visual odometry).
+    pub pose_source: String,
+    /// Frames received (visual odometry).
+    pub frames: u64,
+    /// Frames without pixels (not given to VO).
+    pub frames_without_image: u64,
+    /// Frames VO tracked (a pose).
+    pub vo_tracked: u64,
+    /// Frames VO spent initialising a map.
+    pub vo_initialising: u64,
+    /// Frames VO lost, by reason (`bad_image`, `too_few_features`, `too_few_matches`,
+    /// `too_few_inliers`, `no_parallax`, `non_finite`, `out_of_order`).
+    pub vo_lost: BTreeMap<String, u64>,
+    /// Maps VO started (1 without a loss; each further one is a re-initialisation).
+    pub vo_maps: u64,
+    /// Time spent in VO, summed over frames, ns (host monotonic clock).
+    pub vo_ns: u64,
+    /// The current map's anchor: the first tracked frame's time, UTC ns (the frame the
+    /// positions are in).
+    pub vo_anchor_utc_ns: Option<i64>,
+    /// The current map's camera path in the anchored VO frame (VO units), filled at the end
+    /// of input (not serialised).
+    #[serde(skip)]
+    pub vo_path: Vec<VoPathPose>,
+}
+
+/// One camera pose of the VO path (the anchored frame, VO units).
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct VoPathPose {
+    /// The frame's time, UTC ns.
+    pub utc_ns: i64,
+    /// The camera centre.
+    pub position: [f64; 3],
+}
+
+/// A stable counter name for a VO loss.
+fn lost_kind(r: &LostReason) -> &'static str {
+    match r {
+        LostReason::BadImage(_) => "bad_image",
+        LostReason::TooFewFeatures { .. } => "too_few_features",
+        LostReason::TooFewMatches { .. } => "too_few_matches",
+        LostReason::TooFewInliers { .. } => "too_few_inliers",
+        LostReason::NoParallax { .. } => "no_parallax",
+        LostReason::NonFinite => "non_finite",
+    }
+}
+
+/// Visual odometry inside the task: the tracker, the current map and its anchor, the reads
+/// waiting for the pose after them.
+struct VoRun {
+    vo: VisualOdometry,
+    /// The map the camera track is in (0: none yet).
+    map_id: u32,
+    /// The map's first tracked pose (camera-to-VO rotation, centre) and the unit the path is
+    /// put in (the map's median depth there, VO units): the anchor.
+    anchor: Option<(UnitQuaternion<f64>, Vector3<f64>, f64)>,
+    pending: VecDeque<MatchedRead>,
+    path: Vec<VoPathPose>,
+    /// The anchored VO poses of the smoothing window, oldest first; the last `unemitted` not
+    /// yet in the camera track.
+    raw: VecDeque<TimedPose>,
+    unemitted: usize,
+    /// Half-width of the smoothing window, µs (0: none).
+    smoothing_us: i64,
+}
+
+/// The least-squares line p(t) = a + b·t through `poses`, at `t_us` (`None` for fewer than two
+/// distinct instants).
+fn line_fit_at(poses: &[&TimedPose], t_us: i64) -> Option<Vector3<f64>> {
+    let n = poses.len() as f64;
+    if poses.len() < 2 {
+        return None;
+    }
+    let t = |p: &TimedPose| (p.time_us - t_us) as f64 * 1e-6;
+    let tm = poses.iter().map(|p| t(p)).sum::<f64>() / n;
+    let pm = poses.iter().map(|p| p.position).sum::<Vector3<f64>>() / n;
+    let stt: f64 = poses.iter().map(|p| (t(p) - tm).powi(2)).sum();
+    if stt <= 1e-18 {
+        return None;
+    }
+    let b = poses
+        .iter()
+        .map(|p| (p.position - pm) * (t(p) - tm))
+        .sum::<Vector3<f64>>()
+        / stt;
+    let v = pm + b * (0.0 - tm);
+    v.iter().all(|x| x.is_finite()).then_some(v)
 }
 
 /// The counters, shared with whoever reports them.
@@ -228,6 +482,7 @@ pub struct MvoTask {
     tags: BTreeMap<Epc, TagReads>,
     counters: MvoTaskCounters,
     shared: SharedMvoCounters,
+    vo: Option<VoRun>,
     /// Times the locator (counters only; nothing is decided on it).
     clock: crate::source::replay::MonotonicClock,
 }
@@ -246,21 +501,48 @@ fn family(g: &Geometry) -> PositionFamily {
 
 impl MvoTask {
     /// The task `config` (an `mvo` task) with the reader in `mode`, placing reads with
-    /// `poses`.
+    /// `poses` (a known path, or visual odometry started here).
     ///
     /// # Errors
-    /// [`MvoTaskError::NotMvo`], [`MvoTaskError::Settings`].
+    /// [`MvoTaskError::NotMvo`], [`MvoTaskError::Settings`], [`MvoTaskError::Vo`].
     pub fn new(
         id: TaskId,
         config: TaskConfig,
         mode: ReaderMode,
-        poses: PoseSource,
+        poses: TaskPoses,
         shared: SharedMvoCounters,
     ) -> Result<Self, MvoTaskError> {
         let TaskSpec::Mvo { params, .. } = &config.spec else {
             return Err(MvoTaskError::NotMvo(config.name.clone()));
         };
-        let settings = mvo_settings(params, mode, poses.known_scale());
+        let counters = MvoTaskCounters {
+            pose_source: poses.name().to_owned(),
+            ..MvoTaskCounters::default()
+        };
+        let (poses, vo) = match poses {
+            TaskPoses::Known(p) => (p, None),
+            TaskPoses::Vo(setup) => {
+                let vo = VisualOdometry::new(setup.intrinsics, VoConfig::default())
+                    .map_err(|e| MvoTaskError::Vo(e.to_string()))?;
+                let source = PoseSource::Camera {
+                    track: PoseTrack::new(),
+                    offsets_m: setup.offsets_m,
+                    metric: false,
+                };
+                let run = VoRun {
+                    vo,
+                    map_id: 0,
+                    anchor: None,
+                    pending: VecDeque::new(),
+                    path: Vec::new(),
+                    raw: VecDeque::new(),
+                    unemitted: 0,
+                    smoothing_us: (params.vo_smoothing_s * 1e6).round() as i64,
+                };
+                (source, Some(run))
+            }
+        };
+        let settings = mvo_settings(params, mode, poses.known_scale(), vo.is_some());
         Ok(Self {
             id,
             locator: Locator::new(&settings)?,
@@ -268,10 +550,186 @@ impl MvoTask {
             poses,
             reverse_phase: pr_ask(mode),
             tags: BTreeMap::new(),
-            counters: MvoTaskCounters::default(),
+            counters,
             shared,
+            vo,
             clock: crate::source::replay::MonotonicClock::default(),
         })
+    }
+
+    /// Visual odometry on one frame: its pose (re-anchored at the map's first tracked frame)
+    /// into the camera track, a new map handled, the waiting reads placed that the new pose
+    /// covers.
+    fn on_frame(&mut self, frame: &crate::model::Frame, out: &mut Vec<TaskResult>) {
+        let Some(run) = self.vo.as_mut() else {
+            return;
+        };
+        let c = &mut self.counters;
+        c.frames += 1;
+        let Some(image) = frame.image.as_ref() else {
+            c.frames_without_image += 1;
+            return;
+        };
+        let started = self.clock.now_ns();
+        let f = run.vo.process(image, frame.utc_ns);
+        c.vo_ns += self.clock.now_ns().saturating_sub(started);
+        let pose = match (&f.state, f.pose) {
+            (TrackingState::Tracking, Some(p)) => p,
+            (TrackingState::Lost(r), _) => {
+                bump(&mut c.vo_lost, lost_kind(r));
+                tracing::debug!(frame = frame.index, reason = %r, "visual odometry lost the frame");
+                return;
+            }
+            _ => {
+                c.vo_initialising += 1;
+                return;
+            }
+        };
+        if f.map_id != run.map_id {
+            // A new map: a new frame and scale. The old map's reads cannot be mixed in.
+            run.map_id = f.map_id;
+            let unit = run
+                .vo
+                .median_depth(&pose)
+                .filter(|d| d.is_finite() && *d > 1e-9)
+                .unwrap_or(1.0);
+            run.anchor = Some((pose.rotation, pose.position, unit));
+            run.path.clear();
+            run.raw.clear();
+            run.unemitted = 0;
+            c.vo_maps += 1;
+            c.vo_anchor_utc_ns = Some(frame.utc_ns);
+            if c.vo_maps > 1 {
+                tracing::warn!(map = f.map_id, "visual odometry re-initialised: tags start afresh");
+            }
+            let dropped: usize = self
+                .tags
+                .values()
+                .map(|t| t.by_port.values().map(Vec::len).sum::<usize>())
+                .sum();
+            if dropped > 0 {
+                *c.reads_skipped.entry("vo_map_changed".into()).or_insert(0) += dropped as u64;
+            }
+            self.tags.clear();
+            self.poses.restart_camera_track();
+        }
+        let Some((r1, c1, unit)) = run.anchor else {
+            return;
+        };
+        let inv = r1.inverse();
+        let rotation = inv * pose.rotation;
+        let position = inv * (pose.position - c1) / unit;
+        if !(position.iter().all(|v| v.is_finite()) && rotation.coords.iter().all(|v| v.is_finite()))
+        {
+            bump(&mut c.vo_lost, "non_finite");
+            return;
+        }
+        let time_us = frame.utc_ns.div_euclid(1000);
+        if run.raw.back().is_some_and(|r| r.time_us >= time_us) {
+            bump(&mut c.vo_lost, "out_of_order");
+            return;
+        }
+        run.raw.push_back(TimedPose {
+            time_us,
+            position,
+            rotation: Some(rotation),
+        });
+        run.unemitted += 1;
+        c.vo_tracked += 1;
+        self.emit_smoothed(false, out);
+    }
+
+    /// Moves the VO poses whose smoothing window is complete (every pose within
+    /// `vo_smoothing_s` after them has come; all of them with `flush`) into the camera track,
+    /// each position replaced by the least-squares line through the poses within
+    /// `vo_smoothing_s` of it evaluated at its instant (ours: a cart moves smoothly, while
+    /// monocular PnP poses jitter along the optical axis by centimetres from frame to frame,
+    /// which Eq. 4.8-4.9's per-step bounds on γ would take at face value); rotations as VO gave
+    /// them. Then places the reads the track now covers.
+    fn emit_smoothed(&mut self, flush: bool, out: &mut Vec<TaskResult>) {
+        loop {
+            let Some(run) = self.vo.as_mut() else {
+                return;
+            };
+            if run.unemitted == 0 {
+                return;
+            }
+            let radius = run.smoothing_us;
+            let centre = run.raw.len() - run.unemitted;
+            let (Some(c), Some(newest)) = (run.raw.get(centre).copied(), run.raw.back()) else {
+                return;
+            };
+            if !flush && newest.time_us - c.time_us < radius {
+                return;
+            }
+            let window: Vec<&TimedPose> = run
+                .raw
+                .iter()
+                .filter(|p| (p.time_us - c.time_us).abs() <= radius)
+                .collect();
+            let position = line_fit_at(&window, c.time_us).unwrap_or(c.position);
+            run.unemitted -= 1;
+            let keep_from = c.time_us - radius;
+            while run.raw.front().is_some_and(|p| p.time_us < keep_from)
+                && run.raw.len() > run.unemitted + 1
+            {
+                run.raw.pop_front();
+            }
+            let pose = TimedPose { position, ..c };
+            if self.poses.push_camera_pose(pose).is_err() {
+                continue;
+            }
+            if run.path.len() >= MAX_PATH_POSES {
+                let mut i = 0;
+                run.path.retain(|_| {
+                    i += 1;
+                    i % 2 == 0
+                });
+            }
+            run.path.push(VoPathPose {
+                utc_ns: c.time_us.saturating_mul(1000),
+                position: [position.x, position.y, position.z],
+            });
+            self.drain_pending(Some(c.time_us), out);
+        }
+    }
+
+    /// Places the waiting reads at or before `until_us` (all of them with `None`).
+    fn drain_pending(&mut self, until_us: Option<i64>, out: &mut Vec<TaskResult>) {
+        loop {
+            let Some(run) = self.vo.as_mut() else {
+                return;
+            };
+            let ready = run.pending.front().is_some_and(|m| {
+                until_us.is_none_or(|u| m.utc_ns.div_euclid(1000) <= u)
+            });
+            if !ready {
+                return;
+            }
+            let Some(m) = run.pending.pop_front() else {
+                return;
+            };
+            self.place(&m, out);
+        }
+    }
+
+    /// One read into its tag's arrays, and the locator when the tag is due.
+    fn place(&mut self, m: &MatchedRead, out: &mut Vec<TaskResult>) {
+        let l = self.locator.settings().array_len;
+        let Some(epc) = self.add_read(m) else {
+            return;
+        };
+        // Again after L new reads, and no sooner than half as many as the last run had
+        // (the runs' cost grows with the track; their number stays logarithmic).
+        let due = self.tags.get(&epc).is_some_and(|t| {
+            let total: usize = t.by_port.values().map(Vec::len).sum();
+            t.new_reads >= l.max((total - t.new_reads) / 2)
+                && t.by_port.len() >= self.locator.settings().min_antennas
+                && t.by_port.values().all(|r| r.len() >= l)
+        });
+        if due {
+            self.run_tag(epc, out);
+        }
     }
 
     /// The pose source (visual odometry pushes camera poses into it).
@@ -454,27 +912,43 @@ impl MvoTask {
 
 impl Task for MvoTask {
     fn on_sample(&mut self, sample: &SyncedSample, out: &mut Vec<TaskResult>) {
-        let l = self.locator.settings().array_len;
+        if let Some(frame) = &sample.frame {
+            self.on_frame(frame, out);
+        }
         for m in &sample.reads {
-            let Some(epc) = self.add_read(m) else {
+            if self.vo.is_none() {
+                self.place(m, out);
                 continue;
-            };
-            // Again after L new reads, and no sooner than half as many as the last run had
-            // (the runs' cost grows with the track; their number stays logarithmic).
-            let due = self.tags.get(&epc).is_some_and(|t| {
-                let total: usize = t.by_port.values().map(Vec::len).sum();
-                t.new_reads >= l.max((total - t.new_reads) / 2)
-                    && t.by_port.len() >= self.locator.settings().min_antennas
-                    && t.by_port.values().all(|r| r.len() >= l)
+            }
+            // With VO a read waits for the pose after it (in arrival order behind the others).
+            let end = self.poses.camera_track_end_us();
+            let covered = end.is_some_and(|e| m.utc_ns.div_euclid(1000) <= e);
+            let waiting = self.vo.as_ref().is_some_and(|r| !r.pending.is_empty());
+            if covered && !waiting {
+                self.place(m, out);
+                continue;
+            }
+            let overflow = self.vo.as_mut().and_then(|run| {
+                run.pending.push_back(*m);
+                if run.pending.len() > MAX_PENDING_READS {
+                    run.pending.pop_front()
+                } else {
+                    None
+                }
             });
-            if due {
-                self.run_tag(epc, out);
+            if let Some(oldest) = overflow {
+                self.place(&oldest, out);
             }
         }
         self.publish_counters();
     }
 
     fn finish(&mut self, out: &mut Vec<TaskResult>) {
+        // The last VO poses, then the reads after the last pose: placed now, so skipped and
+        // counted (pose_after_end).
+        self.emit_smoothed(true, out);
+        self.drain_pending(None, out);
+
         let due: Vec<Epc> = self
             .tags
             .iter()
@@ -484,8 +958,11 @@ impl Task for MvoTask {
         for epc in due {
             self.run_tag(epc, out);
         }
-        self.publish_counters();
         tracing::info!(counters = ?self.counters, "mvo task finished");
+        if let Some(run) = &self.vo {
+            self.counters.vo_path = run.path.clone();
+        }
+        self.publish_counters();
     }
 
     fn reload(&mut self, new: &TaskConfig) -> Result<(), String> {

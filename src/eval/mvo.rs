@@ -5,7 +5,10 @@
 //! locator's time per array. Plain functions over [`Position`]s and a [`Truth`]; measured,
 //! never asserted.
 
+use nalgebra::{Isometry3, Point3, Quaternion, Translation3, UnitQuaternion, Vector3};
 use serde::Serialize;
+
+use crate::daemon::mvo::VoPathPose;
 
 use crate::results::Position;
 use crate::sim::truth::Truth;
@@ -74,6 +77,71 @@ pub fn truth_position(track: &[crate::sim::truth::TagSample]) -> Option<[f64; 3]
         }
     }
     Some(m)
+}
+
+/// The true camera sample nearest `utc_ns`, within 1 ms.
+fn camera_at(truth: &Truth, utc_ns: i64) -> Option<&crate::sim::truth::CameraSample> {
+    let i = truth.camera_path.partition_point(|c| c.t_utc_ns < utc_ns);
+    [i.checked_sub(1), Some(i)]
+        .into_iter()
+        .flatten()
+        .filter_map(|k| truth.camera_path.get(k))
+        .min_by_key(|c| c.t_utc_ns.abs_diff(utc_ns))
+        .filter(|c| c.t_utc_ns.abs_diff(utc_ns) <= 1_000_000)
+}
+
+/// Where the visual-odometry frame lies in the world: the true camera pose at the VO map's
+/// anchor (its first tracked frame, whose camera frame the task's positions are in), as
+/// camera-to-world. Only the frame's origin and axes come from the truth; the positions keep
+/// their own scale γ* and every error of the path after the anchor.
+pub fn vo_frame_to_world(truth: &Truth, anchor_utc_ns: i64) -> Option<Isometry3<f64>> {
+    let c = camera_at(truth, anchor_utc_ns)?;
+    let [w, x, y, z] = c.rotation_wxyz;
+    let q = UnitQuaternion::from_quaternion(Quaternion::new(w, x, y, z));
+    Some(Isometry3::from_parts(
+        Translation3::from(Vector3::from(c.position)),
+        q,
+    ))
+}
+
+/// The true scale of a VO path, Eq. 4.33's Γ (true camera displacement over VO
+/// displacement), taken over the whole path at once as the least-squares similarity's scale
+/// (Umeyama; the whole-track selection uses one γ for the pass), and the path's ATE after
+/// that alignment, metres. `None` with fewer than 3 poses matched to truth or a degenerate
+/// path.
+pub fn true_vo_scale(truth: &Truth, path: &[VoPathPose]) -> Option<(f64, f64)> {
+    let (mut est, mut tru) = (Vec::new(), Vec::new());
+    for p in path {
+        if let Some(c) = camera_at(truth, p.utc_ns) {
+            est.push(Vector3::from(p.position));
+            tru.push(Vector3::from(c.position));
+        }
+    }
+    let (sim, ate) = crate::vision::vo::align::ate_rmse(&est, &tru).ok()?;
+    (sim.scale.is_finite() && sim.scale > 0.0).then_some((sim.scale, ate))
+}
+
+/// `positions` (in the VO frame anchored at `anchor_utc_ns`) in the world frame; those
+/// published before the anchor (an older VO map's frame) are left out and counted.
+pub fn positions_in_world(
+    positions: &[Position],
+    to_world: &Isometry3<f64>,
+    anchor_utc_ns: i64,
+) -> (Vec<Position>, usize) {
+    let mut stale = 0;
+    let mut out = Vec::new();
+    for p in positions {
+        if p.utc_ns < anchor_utc_ns {
+            stale += 1;
+            continue;
+        }
+        let w = to_world * Point3::from(p.position_m);
+        out.push(Position {
+            position_m: [w.x, w.y, w.z],
+            ..*p
+        });
+    }
+    (out, stale)
 }
 
 fn median(mut v: Vec<f64>) -> Option<f64> {

@@ -130,6 +130,8 @@ pub enum Stream {
     Tape = 3,
     /// Rig placement.
     Rig = 4,
+    /// The cart's antenna-camera offsets.
+    CartOffsets = 5,
 }
 
 /// The generator of `stream` under `seed`.
@@ -364,6 +366,31 @@ pub fn tape_distances(
             round_to_mm(d.max(TAPE_RESOLUTION_M))
         })
         .collect()
+}
+
+/// The antennas' offsets from the camera on a cart scene, camera frame (x right, y down, z
+/// forward), metres, as an installer measures them with a tape along the camera's axes (RF-MVO's
+/// ΔX_{A,C}, thesis Sec. 4.3.1): each component the true one (the cart at rest at t = 0) plus
+/// the tape's Gaussian error (σ = [`tape_sigma_m`] per component: the thesis' 1.94 cm mean
+/// tape error to a casing centre, phase centre inside the casing included), read to the
+/// millimetre; seeded. `None` without a cart.
+pub fn tape_cart_offsets(scene: &Scene, seed: u64) -> Option<Vec<(u16, [f64; 3])>> {
+    scene.world.cart.as_ref()?;
+    let state = scene.state_at(0.0);
+    let world_to_camera = state.camera_to_world.inverse();
+    let mut r = rng(seed, Stream::CartOffsets);
+    let sigma = tape_sigma_m();
+    Some(
+        state
+            .antennas
+            .iter()
+            .map(|a| {
+                let o = world_to_camera * a.position_m;
+                let m = |v: f64, r: &mut ChaCha8Rng| round_to_mm(v + gauss(r, sigma));
+                (a.port, [m(o.x, &mut r), m(o.y, &mut r), m(o.z, &mut r)])
+            })
+            .collect(),
+    )
 }
 
 /// Where the installer says each rig tag is, belt frame, metres: the true place (world frame,

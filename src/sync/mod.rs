@@ -24,6 +24,9 @@
 //! optional antenna list, and a [`SyncMode`]:
 //! - [`SyncMode::EveryRead`]: every matching read, at once, as a [`SyncedSample`] without a
 //!   frame (`reads` holds that one read, `utc_ns` its host time), in push order.
+//! - [`SyncMode::ReadsAndFrames`]: as EveryRead, and every frame at once too, as a
+//!   [`SyncedSample`] with the frame and no reads (the `mvo` task's visual odometry: it
+//!   places each read itself, between the camera poses around it).
 //! - [`SyncMode::PerFrame`]: one [`SyncedSample`] per frame at `t_c = frame.utc_ns`: for each
 //!   stream in the subscription's scope with a read within [`SyncSettings::horizon_ns`] of
 //!   `t_c`, its nearest read (Eq. 3.37, rules in [`matching`]), ordered by (EPC, antenna);
@@ -110,12 +113,22 @@ const _: fn() = || {
 pub enum SyncMode {
     /// Every matching read at once, on the host timeline (the pass-through `reads` task).
     EveryRead,
+    /// Every matching read at once, and every frame at once (without reads): the `mvo` task
+    /// with visual odometry.
+    ReadsAndFrames,
     /// One sample per frame with the nearest read of each stream (Eq. 3.37).
     PerFrame {
         /// Reads of one EPC across antennas share a channel (`f(A_1) = f(A_2)`, as RF-Focus
         /// needs).
         same_channel: bool,
     },
+}
+
+impl SyncMode {
+    /// Whether each read goes out at once, alone (EveryRead, ReadsAndFrames).
+    pub fn every_read(self) -> bool {
+        matches!(self, Self::EveryRead | Self::ReadsAndFrames)
+    }
 }
 
 /// What one task wants from the synchroniser.
@@ -417,7 +430,7 @@ impl Synchronizer {
                     last_released: None,
                     last_pushed: None,
                 }),
-                SyncMode::EveryRead => None,
+                SyncMode::EveryRead | SyncMode::ReadsAndFrames => None,
             })
             .collect();
         Self {
@@ -482,7 +495,7 @@ impl Synchronizer {
             self.counters.streams_overflow += 1;
             let before = out.len();
             for (i, s) in self.subs.iter().enumerate() {
-                if s.mode == SyncMode::EveryRead && s.covers(&read.epc, read.antenna) {
+                if s.mode.every_read() && s.covers(&read.epc, read.antenna) {
                     out.push((i, one_read_sample(read, t)));
                 }
             }
@@ -569,6 +582,18 @@ impl Synchronizer {
     pub fn push_frame(&mut self, frame: Arc<Frame>, out: &mut Vec<(usize, SyncedSample)>) {
         self.counters.frames += 1;
         let t_c = frame.utc_ns;
+        for (i, s) in self.subs.iter().enumerate() {
+            if s.mode == SyncMode::ReadsAndFrames {
+                out.push((
+                    i,
+                    SyncedSample {
+                        frame: Some(Arc::clone(&frame)),
+                        utc_ns: t_c,
+                        reads: Vec::new(),
+                    },
+                ));
+            }
+        }
         for k in 0..self.tasks.len() {
             let Some(task) = self.tasks.get_mut(k) else {
                 continue;
@@ -657,7 +682,7 @@ impl Synchronizer {
         for (i, s) in self.subs.iter().enumerate() {
             if s.covers(&read.epc, read.antenna) {
                 match s.mode {
-                    SyncMode::EveryRead => every.push(i),
+                    SyncMode::EveryRead | SyncMode::ReadsAndFrames => every.push(i),
                     SyncMode::PerFrame { .. } => {
                         if let Some(k) = self.tasks.iter().position(|t| t.sub == i) {
                             tasks.push(k);

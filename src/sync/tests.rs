@@ -829,3 +829,30 @@ fn reads_outside_every_subscription_are_counted_not_lost_in_silence() {
     assert_eq!(sync.counters().reads_out_of_scope, 3, "antennas 3, 4, 3");
     assert_eq!(sync.counters().reads, 6);
 }
+
+#[test]
+fn reads_and_frames_get_every_read_and_every_frame_at_once() {
+    let sub = Subscription {
+        epcs: EpcFilter::all(),
+        antennas: Some(vec![1]),
+        mode: SyncMode::ReadsAndFrames,
+    };
+    let mut sync = Synchronizer::new(SyncSettings::default(), vec![sub, per_frame(false)]);
+    let events = vec![
+        (T0, Ev::Frame(T0)),
+        (T0 + MS, Ev::Read(read(epc(1), 1, 1, T0 + MS))),
+        (T0 + 2 * MS, Ev::Read(read(epc(1), 2, 1, T0 + 2 * MS))),
+        (T0 + 33 * MS, Ev::Frame(T0 + 33 * MS)),
+    ];
+    let out = drive(&mut sync, events);
+    let mine: Vec<_> = out.iter().filter(|(k, _)| *k == 0).map(|(_, s)| s).collect();
+    // Frame, the antenna-1 read (antenna 2 is out of its scope), frame: in push order.
+    assert_eq!(mine.len(), 3, "{mine:?}");
+    assert!(mine[0].frame.is_some() && mine[0].reads.is_empty());
+    assert_eq!(mine[0].utc_ns, T0);
+    assert!(mine[1].frame.is_none() && mine[1].reads.len() == 1);
+    assert_eq!(mine[1].reads[0].read.antenna, Some(1));
+    assert_eq!(mine[2].utc_ns, T0 + 33 * MS);
+    // The PerFrame task still gets its two frames.
+    assert_eq!(out.iter().filter(|(k, _)| *k == 1).count(), 2);
+}

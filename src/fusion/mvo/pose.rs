@@ -222,6 +222,25 @@ impl PoseSource {
         }
     }
 
+    /// Empties the camera track (visual odometry started a new map: a new frame and scale,
+    /// never mixed with the old one); nothing for an antenna source.
+    pub fn restart_camera_track(&mut self) {
+        if let Self::Camera { track, .. } = self {
+            *track = PoseTrack {
+                poses: Vec::new(),
+                max_gap_us: track.max_gap_us,
+            };
+        }
+    }
+
+    /// The camera track's last pose time, µs (`None`: no camera track or no pose yet).
+    pub fn camera_track_end_us(&self) -> Option<i64> {
+        match self {
+            Self::Camera { track, .. } => track.span_us().map(|(_, e)| e),
+            Self::Antennas(_) => None,
+        }
+    }
+
     /// The ports it can place.
     pub fn ports(&self) -> Vec<u16> {
         match self {

@@ -257,6 +257,7 @@ mod tests {
         assert_eq!(s.max_iterations, p.max_iterations);
         assert_eq!(s.stop_threshold_m, p.stop_threshold_m);
         assert_eq!(s.initial_damping, p.initial_damping);
+        assert_eq!(s.max_step_m, p.max_step_m);
         // Sec. 4.7.1 and Algorithm 1.
         assert_eq!((s.array_len, s.doa_step_deg, s.scale_step), (60, 5.0, 0.1));
         assert_eq!((s.refine_step_deg, s.refine_window_deg), (1.0, 20.0));

@@ -313,6 +313,27 @@ impl VisualOdometry {
         self.points.len()
     }
 
+    /// The median depth (camera-frame z, VO units) of the map points in front of a camera at
+    /// `pose`; `None` without such points. ORB-SLAM's monocular initialisation, which the thesis
+    /// runs (Sec. 4.2), makes the initial map's median depth one unit; a caller can divide by
+    /// this at a map's first frame to put the path in those units, so that γ is of the order
+    /// of the scene depth in metres and Eq. 4.12's Δγ grid means what it means in the thesis.
+    pub fn median_depth(&self, pose: &VoPose) -> Option<f64> {
+        let inv = pose.rotation.inverse();
+        let mut z: Vec<f64> = self
+            .points
+            .values()
+            .map(|p| (inv * (p.x - pose.position)).z)
+            .filter(|z| z.is_finite() && *z > 0.0)
+            .collect();
+        if z.is_empty() {
+            return None;
+        }
+        let mid = z.len() / 2;
+        let (_, m, _) = z.select_nth_unstable_by(mid, f64::total_cmp);
+        Some(*m)
+    }
+
     /// Processes one frame (8-bit grey, BGR or BGRA of the calibration's size) taken at
     /// `utc_ns`.
     pub fn process(&mut self, image: &Mat, utc_ns: i64) -> VoFrame {

@@ -7,7 +7,9 @@
 //! format = "tagsight-antenna-positions"
 //! version = 1
 //! example = true                 # optional: an example made from a simulated session
-//! frame = "belt"                 # the frame of belt_plane.toml (the checkerboard's)
+//! frame = "belt"                 # the frame of belt_plane.toml (the checkerboard's), or
+//!                                # "camera": offsets from the camera centre in the camera
+//!                                # frame (x right, y down, z forward), RF-MVO's ΔX_{A,C}
 //! [[antenna]]
 //! port = 1
 //! position_m = [-0.175, 0.0, 1.8]
@@ -30,8 +32,11 @@ use crate::fusion::focus::observation::{Antenna, AntennaPair, MAX_WORLD_COORDINA
 pub const ANTENNA_FILE_FORMAT: &str = "tagsight-antenna-positions";
 /// `version` this code writes and reads.
 pub const ANTENNA_FILE_VERSION: u32 = 1;
-/// The only frame positions are given in: the belt plane's (its checkerboard's).
+/// The frame of RF-Focus' positions: the belt plane's (its checkerboard's).
 pub const ANTENNA_FILE_FRAME: &str = "belt";
+/// The frame of RF-MVO's antenna-camera offsets ΔX_{A,C} (thesis Sec. 4.3.1, Eq. 4.2): the
+/// camera's (OpenCV axes: x right, y down, z forward), origin at the optical centre.
+pub const ANTENNA_FILE_CAMERA_FRAME: &str = "camera";
 /// Highest reader antenna port (LLRP AntennaID of an R420 with hubs stays far below it).
 pub const MAX_PORT: u16 = 32;
 
@@ -117,9 +122,10 @@ impl AntennaFile {
             (&self.format, ANTENNA_FILE_FORMAT),
             (self.version, ANTENNA_FILE_VERSION),
         );
-        if self.frame != ANTENNA_FILE_FRAME {
+        if self.frame != ANTENNA_FILE_FRAME && self.frame != ANTENNA_FILE_CAMERA_FRAME {
             p.push(format!(
-                "frame is {:?}; positions must be in the {ANTENNA_FILE_FRAME:?} frame",
+                "frame is {:?}; positions must be in the {ANTENNA_FILE_FRAME:?} frame (RF-Focus) \
+                 or the {ANTENNA_FILE_CAMERA_FRAME:?} frame (RF-MVO's offsets)",
                 self.frame
             ));
         }
@@ -258,7 +264,7 @@ mod tests {
     #[test]
     fn every_problem_is_named() {
         let bad = GOOD
-            .replace("frame = \"belt\"", "frame = \"camera\"")
+            .replace("frame = \"belt\"", "frame = \"cart\"")
             .replace("port = 2", "port = 1")
             .replace("0.175, 0.0, 1.8]\nres", "1e9, 0.0, 1.8]\nres");
         let Err(AntennaFileError::Invalid { problems, path }) =
