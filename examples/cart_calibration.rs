@@ -2,7 +2,7 @@
 //! would make it (as `tagsight calibrate all` does for the conveyor):
 //!
 //! ```text
-//! cargo run --example cart_calibration -- --out config/calibration/cart [--seed 1] \
+//! cargo run --example cart_calibration -- --out config/cart-calibration [--seed 1] \
 //!     [--work /tmp/tagsight-cart-calibration]
 //! ```
 //!

@@ -278,7 +278,9 @@ fn eval_with_visual_odometry_publishes_finite_positions_and_a_scale() {
     let report = read_json(&ev.join("report.json"));
     eprintln!(
         "vo route: mean {} m, scale error {} ({} relative), vo {}",
-        report["mean_error_m"], report["scale_error"], report["run"]["vo"]["scale_error_relative"],
+        report["mean_error_m"],
+        report["scale_error"],
+        report["run"]["vo"]["scale_error_relative"],
         report["run"]["vo"]
     );
     assert_eq!(report["run"]["pose_source"], "vo", "{}", report["run"]);
@@ -292,10 +294,17 @@ fn eval_with_visual_odometry_publishes_finite_positions_and_a_scale() {
     let tags = report["tags"].as_array().unwrap();
     assert_eq!(tags.len(), 8);
     let located: Vec<&Value> = tags.iter().filter(|t| !t["estimate_m"].is_null()).collect();
-    assert!(located.len() >= MIN_VO_TAGS, "{} tags located: {report}", located.len());
+    assert!(
+        located.len() >= MIN_VO_TAGS,
+        "{} tags located: {report}",
+        located.len()
+    );
     for t in located {
         let p = t["estimate_m"].as_array().unwrap();
-        assert!(p.iter().all(|v| v.as_f64().is_some_and(f64::is_finite)), "{t}");
+        assert!(
+            p.iter().all(|v| v.as_f64().is_some_and(f64::is_finite)),
+            "{t}"
+        );
         let scale = t["scale"].as_f64().unwrap();
         assert!(scale.is_finite() && scale > 0.0, "{t}");
         assert!(t["hdop"].as_f64().is_some_and(f64::is_finite), "{t}");
@@ -307,7 +316,10 @@ fn eval_with_visual_odometry_publishes_finite_positions_and_a_scale() {
     let mean = report["mean_error_m"].as_f64().unwrap();
     assert!(mean < MAX_VO_MEAN_ERROR_M, "mean 3-D error {mean} m");
     let rel = vo["scale_error_relative"].as_f64().unwrap();
-    assert!(rel < MAX_VO_SCALE_ERROR_RELATIVE, "relative scale error {rel}");
+    assert!(
+        rel < MAX_VO_SCALE_ERROR_RELATIVE,
+        "relative scale error {rel}"
+    );
 
     // pose_source = "vo" without the calibration VO needs: refused by check-config (78).
     let bad = tmp.path().join("vo.toml");

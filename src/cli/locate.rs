@@ -74,7 +74,10 @@ pub fn parse_pose_source(s: &str) -> Result<MvoPoseSource, String> {
         "auto" => Ok(MvoPoseSource::Auto),
         "poses" => Ok(MvoPoseSource::Poses),
         "vo" => Ok(MvoPoseSource::Vo),
-        _ => Err(format!("expected auto, poses or vo, got `{s}`")),
+        "camera-path" => Ok(MvoPoseSource::CameraPath),
+        _ => Err(format!(
+            "expected auto, poses, vo or camera-path, got `{s}`"
+        )),
     }
 }
 
@@ -145,8 +148,8 @@ pub fn session_config(dir: &Path, args: &LocateArgs) -> Result<Config, CliError>
         .map_err(|e| CliError::Unfit(e.to_string()))?
         .ok_or_else(|| {
             CliError::Unfit(format!(
-                "{}: no poses.csv; without one, give --config (visual odometry is not in this \
-                 build)",
+                "{}: no poses.csv; without one, give --config with an mvo task whose \
+                 calibration names the camera and the antennas' offsets (visual odometry)",
                 dir.display()
             ))
         })?;

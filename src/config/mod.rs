@@ -37,7 +37,8 @@ use serde::{Deserialize, Serialize};
 pub use reader::{ReaderFile, ReaderMode, ReaderSettings, Region, SearchMode};
 pub use task::{
     CalibrationFile, EpcPrefix, FocusCalibration, FocusParams, MvoCalibration, MvoParams,
-    MvoPoseSource, MvoSelection, Orien3dCalibration, Orien3dParams, Task, TaskFile, TaskKind, TaskSpec,
+    MvoPoseSource, MvoSelection, Orien3dCalibration, Orien3dParams, Task, TaskFile, TaskKind,
+    TaskSpec,
 };
 
 /// Exit status for a bad configuration (`EX_CONFIG` of BSD's `sysexits.h`).

@@ -333,7 +333,9 @@ pub struct MvoParams {
     /// `pose_source`: where each read's antenna position comes from: `"auto"` (a replayed
     /// session's `poses.csv` when it has one, else visual odometry), `"poses"` (the session's
     /// `poses.csv`, required), `"vo"` (monocular visual odometry on the camera frames, even
-    /// when a `poses.csv` exists; needs `calibration.camera` and `calibration.antennas`).
+    /// when a `poses.csv` exists; needs `calibration.camera` and `calibration.antennas`),
+    /// `"camera-path"` (diagnosis: poses.csv's camera rows with `calibration.antennas`' offsets,
+    /// γ searched as with VO).
     /// Default `"auto"`. With visual odometry the scale γ is searched (Eq. 4.7-4.12).
     pub pose_source: MvoPoseSource,
     /// `vo_boresight`: `boresight` for visual odometry, whose world frame is the camera frame
@@ -356,6 +358,10 @@ pub enum MvoPoseSource {
     Poses,
     /// Monocular visual odometry (`vision::vo`) on the camera frames.
     Vo,
+    /// Diagnosis: the `camera` rows of the session's poses.csv (a metric camera path) with the
+    /// antenna-camera offsets of `calibration.antennas`, γ searched as with VO: RF-MVO's scale
+    /// search on a perfect camera path, apart from VO's own errors.
+    CameraPath,
 }
 
 impl MvoPoseSource {
@@ -365,6 +371,7 @@ impl MvoPoseSource {
             Self::Auto => "auto",
             Self::Poses => "poses",
             Self::Vo => "vo",
+            Self::CameraPath => "camera-path",
         }
     }
 }
@@ -916,14 +923,25 @@ fn validate_spec(
         TaskKind::Mvo => {
             let p: MvoParams = params(t, key, c);
             validate_mvo(&p, &pkey, c);
-            if p.pose_source == MvoPoseSource::Vo {
-                for name in ["camera", "antennas"] {
-                    if t.calibration.entries().iter().all(|(k, v)| *k != name || v.is_none()) {
+            let needed: &[&str] = match p.pose_source {
+                MvoPoseSource::Vo => &["camera", "antennas"],
+                MvoPoseSource::CameraPath => &["antennas"],
+                _ => &[],
+            };
+            {
+                for name in needed.iter().copied() {
+                    if t.calibration
+                        .entries()
+                        .iter()
+                        .all(|(k, v)| *k != name || v.is_none())
+                    {
                         c.push(
                             format!("{key}.calibration.{name}"),
-                            "is required with pose_source = \"vo\" (visual odometry needs the \
-                             camera intrinsics and the antennas' offsets from the camera)"
-                                .to_string(),
+                            format!(
+                                "is required with pose_source = \"{}\" (visual odometry needs \
+                                 the camera intrinsics and the antennas' offsets from the camera)",
+                                p.pose_source.name()
+                            ),
                         );
                     }
                 }
@@ -1096,7 +1114,10 @@ fn validate_mvo(p: &MvoParams, pkey: &str, c: &mut Check) {
         ];
         let (nb, nu) = (norm(&b), norm(&u));
         if nb > 1e-9 && nu > 1e-9 && norm(&cross) / (nb * nu) < 1e-3 {
-            c.push(format!("{pkey}.{uk}"), format!("must not be parallel to {bk}"));
+            c.push(
+                format!("{pkey}.{uk}"),
+                format!("must not be parallel to {bk}"),
+            );
         }
     }
 }

@@ -33,8 +33,6 @@ use crate::config::{
 };
 use crate::fusion::focus::calibration::antenna_file::{AntennaFile, ANTENNA_FILE_CAMERA_FRAME};
 use crate::fusion::mvo::pose::{PoseSource, PoseTrack, TimedPose};
-use crate::vision::plane::CameraIntrinsics;
-use crate::vision::vo::{LostReason, TrackingState, VisualOdometry, VoConfig};
 use crate::fusion::mvo::{
     virtual_arrays, ArraySample, Geometry, Locator, MvoError, MvoSettings, PhaseModulus, Selection,
     TagEstimate,
@@ -43,6 +41,8 @@ use crate::model::Epc;
 use crate::results::{Position, PositionFamily, TaskId, TaskResult};
 use crate::source::replay::poses::{read_session_poses, PosesError};
 use crate::sync::{MatchedRead, SyncedSample};
+use crate::vision::plane::CameraIntrinsics;
+use crate::vision::vo::{LostReason, TrackingState, VisualOdometry, VoConfig};
 
 use super::task::Task;
 use crate::source::replay::Clock as _;
@@ -245,6 +245,36 @@ pub fn vo_setup(t: &TaskConfig) -> Result<VoSetup, MvoTaskError> {
             why: e.to_string(),
         }
     })?;
+    let (offsets_m, offsets_example) = camera_offsets(t)?;
+    let mut example_files = Vec::new();
+    if camera.example {
+        example_files.push(cam.clone());
+    }
+    if offsets_example {
+        example_files.push(ants.clone());
+    }
+    Ok(VoSetup {
+        intrinsics: camera.intrinsics,
+        offsets_m,
+        example_files,
+    })
+}
+
+/// ΔX_{A,C} per task port from `calibration.antennas` (frame `"camera"`), and whether the file
+/// is an example.
+///
+/// # Errors
+/// [`MvoTaskError::NoPoses`] without the file, [`MvoTaskError::Calibration`],
+/// [`MvoTaskError::Offsets`].
+pub fn camera_offsets(t: &TaskConfig) -> Result<(BTreeMap<u16, Vector3<f64>>, bool), MvoTaskError> {
+    let TaskSpec::Mvo { calibration, .. } = &t.spec else {
+        return Err(MvoTaskError::NotMvo(t.name.clone()));
+    };
+    let Some(ants) = &calibration.antennas else {
+        return Err(MvoTaskError::NoPoses(
+            " (calibration.antennas, the antennas' offsets from the camera, is not given)".into(),
+        ));
+    };
     let file = AntennaFile::load(ants).map_err(|e| MvoTaskError::Calibration {
         path: ants.clone(),
         why: e.to_string(),
@@ -263,22 +293,14 @@ pub fn vo_setup(t: &TaskConfig) -> Result<VoSetup, MvoTaskError> {
     for port in &t.antennas {
         let e = file.get(*port).ok_or_else(|| MvoTaskError::Offsets {
             path: ants.clone(),
-            why: format!("no entry for antenna port {port} (the task's: {:?})", t.antennas),
+            why: format!(
+                "no entry for antenna port {port} (the task's: {:?})",
+                t.antennas
+            ),
         })?;
         offsets_m.insert(*port, Vector3::from(e.position_m));
     }
-    let mut example_files = Vec::new();
-    if camera.example {
-        example_files.push(cam.clone());
-    }
-    if file.example() {
-        example_files.push(ants.clone());
-    }
-    Ok(VoSetup {
-        intrinsics: camera.intrinsics,
-        offsets_m,
-        example_files,
-    })
+    Ok((offsets_m, file.example()))
 }
 
 /// The pose source of task `t` (`pose_source`): a replayed session's `poses.csv`, or visual
@@ -291,8 +313,8 @@ pub fn task_poses(t: &TaskConfig, session: Option<&Path>) -> Result<TaskPoses, M
     let TaskSpec::Mvo { params, .. } = &t.spec else {
         return Err(MvoTaskError::NotMvo(t.name.clone()));
     };
-    let has_file = session
-        .is_some_and(|d| d.join(crate::source::replay::poses::POSES_CSV).is_file());
+    let has_file =
+        session.is_some_and(|d| d.join(crate::source::replay::poses::POSES_CSV).is_file());
     match (params.pose_source, session) {
         (MvoPoseSource::Vo, _) => vo_setup(t).map(TaskPoses::Vo),
         (MvoPoseSource::Poses, Some(dir)) => {
@@ -305,6 +327,27 @@ pub fn task_poses(t: &TaskConfig, session: Option<&Path>) -> Result<TaskPoses, M
             session_pose_source(dir, &t.antennas).map(TaskPoses::Known)
         }
         (MvoPoseSource::Auto, _) => vo_setup(t).map(TaskPoses::Vo),
+        (MvoPoseSource::CameraPath, None) => Err(MvoTaskError::NoPoses(
+            " (pose_source = \"camera-path\" and no session)".into(),
+        )),
+        (MvoPoseSource::CameraPath, Some(dir)) => {
+            let path = dir.join(crate::source::replay::poses::POSES_CSV);
+            let track = read_session_poses(dir)?
+                .and_then(|p| p.camera)
+                .filter(PoseTrack::has_rotations)
+                .ok_or_else(|| {
+                    MvoTaskError::NoPoses(format!(
+                        ": {} has no camera rows with rotations",
+                        path.display()
+                    ))
+                })?;
+            let offsets_m = camera_offsets(t)?.0;
+            Ok(TaskPoses::Known(PoseSource::Camera {
+                track,
+                offsets_m,
+                metric: false,
+            }))
+        }
     }
 }
 
@@ -600,7 +643,10 @@ impl MvoTask {
             c.vo_maps += 1;
             c.vo_anchor_utc_ns = Some(frame.utc_ns);
             if c.vo_maps > 1 {
-                tracing::warn!(map = f.map_id, "visual odometry re-initialised: tags start afresh");
+                tracing::warn!(
+                    map = f.map_id,
+                    "visual odometry re-initialised: tags start afresh"
+                );
             }
             let dropped: usize = self
                 .tags
@@ -619,7 +665,8 @@ impl MvoTask {
         let inv = r1.inverse();
         let rotation = inv * pose.rotation;
         let position = inv * (pose.position - c1) / unit;
-        if !(position.iter().all(|v| v.is_finite()) && rotation.coords.iter().all(|v| v.is_finite()))
+        if !(position.iter().all(|v| v.is_finite())
+            && rotation.coords.iter().all(|v| v.is_finite()))
         {
             bump(&mut c.vo_lost, "non_finite");
             return;
@@ -700,9 +747,10 @@ impl MvoTask {
             let Some(run) = self.vo.as_mut() else {
                 return;
             };
-            let ready = run.pending.front().is_some_and(|m| {
-                until_us.is_none_or(|u| m.utc_ns.div_euclid(1000) <= u)
-            });
+            let ready = run
+                .pending
+                .front()
+                .is_some_and(|m| until_us.is_none_or(|u| m.utc_ns.div_euclid(1000) <= u));
             if !ready {
                 return;
             }

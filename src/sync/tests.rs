@@ -845,7 +845,11 @@ fn reads_and_frames_get_every_read_and_every_frame_at_once() {
         (T0 + 33 * MS, Ev::Frame(T0 + 33 * MS)),
     ];
     let out = drive(&mut sync, events);
-    let mine: Vec<_> = out.iter().filter(|(k, _)| *k == 0).map(|(_, s)| s).collect();
+    let mine: Vec<_> = out
+        .iter()
+        .filter(|(k, _)| *k == 0)
+        .map(|(_, s)| s)
+        .collect();
     // Frame, the antenna-1 read (antenna 2 is out of its scope), frame: in push order.
     assert_eq!(mine.len(), 3, "{mine:?}");
     assert!(mine[0].frame.is_some() && mine[0].reads.is_empty());
