@@ -1020,3 +1020,135 @@ impl Task for MvoTask {
         Ok(())
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use std::path::Path;
+    use std::sync::Arc;
+
+    use super::*;
+    use crate::config::Config;
+    use crate::model::Frame;
+
+    fn pose(t_us: i64, x: f64) -> TimedPose {
+        TimedPose {
+            time_us: t_us,
+            position: Vector3::new(x, 2.0 * x, -x),
+            rotation: None,
+        }
+    }
+
+    #[test]
+    fn the_smoothing_line_is_the_least_squares_line() {
+        // Hand-worked: x = 0, 1, 5 at t = 0, 1, 2 µs·1e6 → slope 2.5 per s, mean 2 at t = 1 s:
+        // at t = 1 s the line gives 2.
+        let ps = [pose(0, 0.0), pose(1_000_000, 1.0), pose(2_000_000, 5.0)];
+        let refs: Vec<&TimedPose> = ps.iter().collect();
+        let v = line_fit_at(&refs, 1_000_000).unwrap();
+        assert!((v - Vector3::new(2.0, 4.0, -2.0)).norm() < 1e-12, "{v}");
+        // At t = 2 s: 2 + 2.5 = 4.5.
+        let v = line_fit_at(&refs, 2_000_000).unwrap();
+        assert!((v.x - 4.5).abs() < 1e-12, "{v}");
+        assert!(line_fit_at(&refs[..1], 0).is_none());
+    }
+
+    fn vo_task() -> MvoTask {
+        let text = "[reader]\naddress = \"127.0.0.1\"\nantennas = [1, 2]\n[camera]\n\
+                    [[tasks]]\nkind = \"mvo\"\nantennas = [1, 2]\n";
+        let cfg = Config::from_toml_str(text, Path::new("t.toml"), Path::new("/")).unwrap();
+        let setup = VoSetup {
+            intrinsics: CameraIntrinsics {
+                width: 640,
+                height: 480,
+                fx: 500.0,
+                fy: 500.0,
+                cx: 320.0,
+                cy: 240.0,
+                distortion: [0.0; 5],
+            },
+            offsets_m: BTreeMap::from([
+                (1, Vector3::new(-0.175, 0.25, 0.0)),
+                (2, Vector3::new(0.175, 0.25, 0.0)),
+            ]),
+            example_files: Vec::new(),
+        };
+        let t = cfg.tasks[0].clone();
+        MvoTask::new(
+            t.id,
+            t,
+            cfg.reader.mode,
+            TaskPoses::Vo(setup),
+            SharedMvoCounters::default(),
+        )
+        .unwrap()
+    }
+
+    #[test]
+    fn vo_losses_and_reads_outside_a_tracked_span_are_counted_never_published() {
+        let mut task = vo_task();
+        let mut out = Vec::new();
+        let frame = |image, utc_ns| SyncedSample {
+            frame: Some(Arc::new(Frame {
+                index: 0,
+                utc_ns,
+                image,
+            })),
+            utc_ns,
+            reads: Vec::new(),
+        };
+        // A frame without pixels, a blank one (no features), one of the wrong size.
+        task.on_sample(&frame(None, 1_000), &mut out);
+        let blank = opencv::core::Mat::new_rows_cols_with_default(
+            480,
+            640,
+            opencv::core::CV_8UC3,
+            opencv::core::Scalar::all(128.0),
+        )
+        .unwrap();
+        task.on_sample(&frame(Some(blank), 2_000), &mut out);
+        let tiny = opencv::core::Mat::new_rows_cols_with_default(
+            4,
+            4,
+            opencv::core::CV_8UC3,
+            opencv::core::Scalar::all(0.0),
+        )
+        .unwrap();
+        task.on_sample(&frame(Some(tiny), 3_000), &mut out);
+        // Reads while nothing is tracked wait, then are skipped at the end.
+        let epc = Epc::from_hex("E28011700000020C00000001").unwrap();
+        for i in 0..100u32 {
+            let read = crate::model::TagRead {
+                epc,
+                antenna: Some(1 + (i % 2) as u16),
+                channel_index: Some(1),
+                frequency_hz: Some(920_625_000),
+                phase_rad: Some(f64::from(i) * 0.1),
+                rssi_dbm: Some(-60.0),
+                doppler_hz: None,
+                first_seen_utc_us: Some(u64::from(i) * 10),
+                rospec_id: None,
+                tag_seen_count: None,
+            };
+            let utc_ns = i64::from(i) * 10_000;
+            task.on_sample(
+                &SyncedSample {
+                    frame: None,
+                    utc_ns,
+                    reads: vec![MatchedRead { read, utc_ns }],
+                },
+                &mut out,
+            );
+        }
+        task.finish(&mut out);
+        let c = task.counters();
+        assert_eq!(c.pose_source, "vo");
+        assert_eq!((c.frames, c.frames_without_image, c.vo_tracked), (3, 1, 0));
+        assert_eq!(c.vo_lost.get("too_few_features"), Some(&1), "{c:?}");
+        assert_eq!(c.vo_lost.get("bad_image"), Some(&1), "{c:?}");
+        assert_eq!(c.reads, 100);
+        assert_eq!(c.reads_used, 0);
+        assert_eq!(c.reads_skipped.get("pose_missing"), Some(&100), "{c:?}");
+        assert!(out.is_empty(), "{out:?}");
+        assert_eq!(c.vo_anchor_utc_ns, None);
+    }
+}
