@@ -12,19 +12,17 @@
 //! re-anchored at each map's first tracked frame: positions are in that camera's frame
 //! (x right, y down, z forward, origin at its centre), metres at γ*; the path's unit is put
 //! at the map's median depth there (ORB-SLAM's convention, Sec. 4.2), so γ ≈ the scene depth
-//! in metres and Eq. 4.12's Δγ = 0.1 grid is as coarse as in the thesis. As a tag's arrays
-//! complete, [`Locator::locate_tag`] runs
+//! in metres and Eq. 4.12's Δγ = 0.1 grid is as coarse as in the thesis; its positions are
+//! smoothed over ±`vo_smoothing_s`. As a tag's arrays complete, [`Locator::locate_tag`] runs
 //! again over all of them, and a [`Position`] is published whenever the tag's estimate
 //! improves (more array groups behind it, or as many with a lower HDOP). A last run per tag
 //! when the input ends ([`Task::finish`]). Reads that cannot be placed, array groups skipped
 //! and runs that fail are counted by reason ([`MvoTaskCounters`]); no NaN or infinite value
 //! is ever published (the payload encoder refuses them too).
 
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, VecDeque};
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex};
-
-use std::collections::VecDeque;
 
 use nalgebra::{Unit, UnitQuaternion, Vector3};
 
