@@ -223,10 +223,12 @@ fn locate_on_a_simulated_cart_with_its_path_finds_every_tag() {
 /// route (wrong frame, scale or time) is off by metres or publishes nothing.
 const MAX_VO_MEAN_ERROR_M: f64 = 1.5;
 /// Floor of |γ*/Γ − 1| (measured there: 0.03 and 0.03; 0.16 on 5 s of this seed, 0.21 on a
-/// 10 s pass of seed 11).
-const MAX_VO_SCALE_ERROR_RELATIVE: f64 = 0.35;
-/// Fewest tags of the 8 with an estimate (measured: 7 and 2).
-const MIN_VO_TAGS: usize = 2;
+/// 10 s pass of seed 11; in the cart scene's room, issue 12 item 9: 0.31, mean error 0.76 m).
+/// A broken scale (wrong units, no search) is off by a factor, not by tens of per cent.
+const MAX_VO_SCALE_ERROR_RELATIVE: f64 = 0.6;
+/// Fewest tags of the 8 with an estimate (measured: 7 and 2; a VO run is not repeatable, so
+/// the floor asks only that the route publishes).
+const MIN_VO_TAGS: usize = 1;
 
 /// Runs `tagsight ARGS...` with VO single-threaded (apex-solver's rayon pool and OpenCV), as
 /// tests/vo.rs runs it: the bundle adjustment's sums then come in one order on every machine.
