@@ -84,10 +84,8 @@ demo: deps
 	$(CARGO) build --release --locked --bin tagsight
 	@set -e; \
 	bin=$(TARGET_DIR)/release/tagsight; out=$(TARGET_DIR)/demo; mkdir -p $$out; \
-	if [ ! -f $$out/conveyor/manifest.toml ]; then \
-	  echo "== simulating the conveyor scene (thesis Sec. 3.5.4), 20 s -> $$out/conveyor"; \
-	  $$bin simulate conveyor --out $$out/conveyor --duration 20 >/dev/null; \
-	fi; \
+	echo "== simulating the conveyor scene (thesis Sec. 3.5.4), 20 s -> $$out/conveyor"; \
+	rm -rf $$out/conveyor; $$bin simulate conveyor --out $$out/conveyor --duration 20 >/dev/null; \
 	$$bin subscribe reads --prefix tagsight-demo/ --count 10 --timeout 60 > $$out/reads.jsonl & r=$$!; \
 	$$bin subscribe status --prefix tagsight-demo/ --count 5 --timeout 60 > $$out/status.jsonl & s=$$!; \
 	$$bin subscribe identities --prefix tagsight-demo/ --count 2000 --timeout 60 > $$out/identities.jsonl & i=$$!; \
