@@ -88,8 +88,8 @@ demo: deps
 	rm -rf $$out/conveyor; $$bin simulate conveyor --out $$out/conveyor --duration 20 >/dev/null; \
 	$$bin subscribe reads --prefix tagsight-demo/ --count 10 --timeout 60 > $$out/reads.jsonl & r=$$!; \
 	$$bin subscribe status --prefix tagsight-demo/ --count 5 --timeout 60 > $$out/status.jsonl & s=$$!; \
-	$$bin subscribe identities --prefix tagsight-demo/ --count 2000 --timeout 60 > $$out/identities.jsonl & i=$$!; \
-	$$bin subscribe roi_events --prefix tagsight-demo/ --count 1000 --timeout 60 > $$out/roi_events.jsonl & e=$$!; \
+	$$bin subscribe identities --prefix tagsight-demo/ --count 2000 --timeout 60 > $$out/identities.jsonl 2> $$out/identities.log & i=$$!; \
+	$$bin subscribe roi_events --prefix tagsight-demo/ --count 1000 --timeout 60 > $$out/roi_events.jsonl 2> $$out/roi_events.log & e=$$!; \
 	trap 'kill $$r $$s $$i $$e 2>/dev/null || true' EXIT; \
 	sleep 0.5; \
 	echo "== the daemon (config/demo.toml) on the session at 2x real time; what it did:"; \
