@@ -168,17 +168,10 @@ async fn a_rejected_rospec_names_the_offending_parameter_and_field() {
         "lists the modes the reader has: {e}"
     );
 
-    // Reader-side: send a ROSpec with a bad ModeIndex directly.
-    let mut conn = Connection::connect(
-        &emu.addr.to_string(),
-        Duration::from_secs(2),
-        Duration::from_secs(2),
-        1 << 20,
-        None,
-    )
-    .await
-    .unwrap();
-    conn.next_frame().await.unwrap(); // ConnectionAttemptEvent
+    // Reader-side: send a ROSpec with a bad ModeIndex directly. The session above connected
+    // (for the capabilities) and left; on a loaded machine the reader may not have seen it go
+    // yet and refuses a second client (LLRP 1.0.1 section 18.1), so connect until accepted.
+    let mut conn = connection_when_free(&emu.addr.to_string()).await;
     let caps = llrp::emulator::r420_capabilities(Region::China, 4);
     let mut spec = build_rospec(&InventorySettings::default(), &caps).unwrap();
     if let llrp::params::rospec::SpecParameter::AiSpec(ai) = &mut spec.spec[0] {
@@ -308,4 +301,33 @@ async fn a_client_that_stops_reading_is_given_up_after_the_write_timeout() {
     assert_eq!(emu.stats.sessions.load(Ordering::SeqCst), 2);
     drop(stuck);
     emu.shutdown().await;
+}
+
+/// A bare connection the reader accepts (its ConnectionAttemptEvent says Success), retried for
+/// up to 5 s while an earlier client's departure is still being processed.
+async fn connection_when_free(addr: &str) -> Connection {
+    for _ in 0..50 {
+        let mut c = Connection::connect(
+            addr,
+            Duration::from_secs(2),
+            Duration::from_secs(2),
+            1 << 20,
+            None,
+        )
+        .await
+        .expect("connect");
+        let f = tokio::time::timeout(Duration::from_secs(5), c.next_frame())
+            .await
+            .expect("connection event in time")
+            .expect("connection event");
+        if let Ok(m) = f.decode() {
+            if let MessageBody::ReaderEventNotification(d) = m.body {
+                if d.connection_attempt.map(|e| e.status) == Some(0) {
+                    return c;
+                }
+            }
+        }
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+    panic!("the reader refused every connection for 5 s");
 }
