@@ -19,10 +19,10 @@
 
 use std::path::PathBuf;
 
-use tagsight::cli::calibrate::{BoardArgs, CameraArgs};
+use tagsight::cli::calibrate_all::intrinsics_from_rendered_views;
 use tagsight::fusion::focus::calibration::antenna_file::ANTENNA_FILE_CAMERA_FRAME;
-use tagsight::fusion::focus::calibration::{AntennaEntry, AntennaFile};
-use tagsight::sim::install::{self, camera_views, tape_cart_offsets, CAMERA_BOARD};
+use tagsight::fusion::focus::calibration::AntennaFile;
+use tagsight::sim::install::{self, tape_cart_offsets};
 use tagsight::sim::scene::Scene;
 
 type Error = Box<dyn std::error::Error>;
@@ -43,73 +43,25 @@ fn main() -> Result<(), Error> {
     );
     let scene = Scene::shipped("cart")?;
     std::fs::create_dir_all(&out)?;
-    let views = work.join("views");
-    if views.exists() {
-        std::fs::remove_dir_all(&views)?;
-    }
-    std::fs::create_dir_all(&views)?;
     let made_by = format!(
         "Made by `cargo run --example cart_calibration -- --out {} --seed {seed}` from a simulated",
         out.display()
     );
 
-    // 1. Intrinsics through `tagsight calibrate camera`.
-    let camera = scene.state_at(0.0).world_snapshot(&scene).camera;
-    let images = camera_views(&camera, scene.noise.image_sigma_dn, seed)?;
-    for (i, img) in images.iter().enumerate() {
-        let path = views.join(format!("view_{i:02}.png"));
-        let ok = opencv::imgcodecs::imwrite(
-            path.to_str().ok_or("path")?,
-            img,
-            &opencv::core::Vector::new(),
-        )?;
-        if !ok {
-            return Err(format!("{}: not written", path.display()).into());
-        }
-    }
-    let (cols, rows, square) = CAMERA_BOARD;
-    let summary = tagsight::cli::calibrate::camera(&CameraArgs {
-        images: Some(views.clone()),
-        session: None,
-        every: 15,
-        max_views: 60,
-        fix_k3: true,
-        board: BoardArgs {
-            board: format!("{cols}x{rows}"),
-            square_mm: square * 1000.0,
-        },
-        example: true,
-        note: vec![
-            made_by.clone(),
-            format!(
-                "intrinsics session: {} views of a {cols}x{rows} (inner corners), {} mm checkerboard rendered by",
-                images.len(),
-                square * 1000.0
-            ),
-            "the simulator (src/sim/install.rs camera_views) with the cart scene's camera, hand-held".into(),
-            format!(
-                "0.55-1 m away, tilted up to 35 deg (seeded errors), lens blur sigma {} px, sensor noise {} DN;",
-                install::BLUR_SIGMA_PX,
-                scene.noise.image_sigma_dn
-            ),
-            "k3 held at 0. Thesis Sec. 3.4.2 / 4.2.".into(),
-        ],
-        out: out.join("camera.toml"),
-    })
+    // 1. Intrinsics through `tagsight calibrate camera`, as `calibrate all` makes them.
+    let summary = intrinsics_from_rendered_views(
+        &scene,
+        "cart",
+        &work.join("views"),
+        seed,
+        &made_by,
+        &out.join("camera.toml"),
+    )
     .map_err(|e| e.to_string())?;
 
     // 2. The antennas' offsets from the camera, by tape.
     let offsets = tape_cart_offsets(&scene, seed).ok_or("the cart scene has no cart")?;
-    let mut file = AntennaFile::new(
-        offsets
-            .iter()
-            .map(|(port, p)| AntennaEntry {
-                port: *port,
-                position_m: *p,
-                residual_rms_m: None,
-            })
-            .collect(),
-    );
+    let mut file = AntennaFile::from_positions(offsets.iter().copied());
     file.frame = ANTENNA_FILE_CAMERA_FRAME.into();
     file.example = true;
     let header = format!(

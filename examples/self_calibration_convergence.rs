@@ -335,17 +335,8 @@ fn main() -> Res<()> {
         return Ok(());
     };
     std::fs::copy(&file, result_d.join("phase_offsets.toml"))?;
-    AntennaFile::new(
-        last.antennas
-            .iter()
-            .map(|(port, p)| AntennaEntry {
-                port: *port,
-                position_m: *p,
-                residual_rms_m: None,
-            })
-            .collect(),
-    )
-    .save(&result_d.join("antennas.toml"))?;
+    AntennaFile::from_positions(last.antennas.iter().copied())
+        .save(&result_d.join("antennas.toml"))?;
     let cal = repo("config/calibration");
     for (name, d, ants, offs) in [
         (

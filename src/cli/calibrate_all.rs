@@ -89,6 +89,52 @@ fn fresh_dir(dir: &Path) -> Result<(), CliError> {
     std::fs::create_dir_all(dir).map_err(io_err(dir))
 }
 
+/// An installer's intrinsics session for `scene`'s camera: the hand-held checkerboard views of
+/// [`install::camera_views`] (seeded errors, lens blur, the scene's sensor noise) written as
+/// PNGs into `views` (emptied first) and calibrated by `tagsight calibrate camera` (Zhang, k3
+/// held at 0) into `out`, marked as an example, its header beginning with `made_by` and naming
+/// `scene_name`. Returns the calibration's summary.
+///
+/// # Errors
+/// Rendering, writing the views, or the calibration fails.
+pub fn intrinsics_from_rendered_views(
+    scene: &Scene,
+    scene_name: &str,
+    views: &Path,
+    seed: u64,
+    made_by: &str,
+    out: &Path,
+) -> Result<Value, CliError> {
+    fresh_dir(views)?;
+    let camera = scene.state_at(0.0).world_snapshot(scene).camera;
+    let images = install::camera_views(&camera, scene.noise.image_sigma_dn, seed)
+        .map_err(|e| sim_err("camera views")(e.to_string()))?;
+    for (i, img) in images.iter().enumerate() {
+        write_png(&views.join(format!("view_{i:02}.png")), img)?;
+    }
+    let (cols, rows, square) = install::CAMERA_BOARD;
+    super::calibrate::camera(&CameraArgs {
+        images: Some(views.to_path_buf()),
+        session: None,
+        every: 15,
+        max_views: 60,
+        fix_k3: true,
+        board: BoardArgs {
+            board: format!("{cols}x{rows}"),
+            square_mm: square * 1000.0,
+        },
+        example: true,
+        note: vec![
+            made_by.to_owned(),
+            format!("intrinsics session: {} views of a {cols}x{rows} (inner corners), {} mm checkerboard rendered by", images.len(), square * 1000.0),
+            format!("the simulator (src/sim/install.rs camera_views) with the {scene_name} scene's camera, hand-held"),
+            "0.55-1 m away, tilted up to 35 deg, towards every image corner (seeded errors), lens blur".into(),
+            format!("sigma {} px, sensor noise {} DN; k3 held at 0 (a mild lens). Thesis Sec. 3.4.2.", install::BLUR_SIGMA_PX, scene.noise.image_sigma_dn),
+        ],
+        out: out.to_path_buf(),
+    })
+}
+
 /// Runs `tagsight calibrate all`; returns the summary (printed by [`super::calibrate::run`]).
 ///
 /// # Errors
@@ -107,35 +153,14 @@ pub fn run(a: &AllArgs) -> Result<Value, CliError> {
     let out = |name: &str| a.out.join(name);
 
     // 1. Intrinsics.
-    let views = a.work.join("views");
-    fresh_dir(&views)?;
-    let camera = scene.state_at(0.0).world_snapshot(&scene).camera;
-    let images = install::camera_views(&camera, scene.noise.image_sigma_dn, seed)
-        .map_err(|e| sim_err("camera views")(e.to_string()))?;
-    for (i, img) in images.iter().enumerate() {
-        write_png(&views.join(format!("view_{i:02}.png")), img)?;
-    }
-    let (cols, rows, square) = install::CAMERA_BOARD;
-    let cam_summary = super::calibrate::camera(&CameraArgs {
-        images: Some(views.clone()),
-        session: None,
-        every: 15,
-        max_views: 60,
-        fix_k3: true,
-        board: BoardArgs {
-            board: format!("{cols}x{rows}"),
-            square_mm: square * 1000.0,
-        },
-        example: true,
-        note: vec![
-            made_by.clone(),
-            format!("intrinsics session: {} views of a {cols}x{rows} (inner corners), {} mm checkerboard rendered by", images.len(), square * 1000.0),
-            "the simulator (src/sim/install.rs camera_views) with the conveyor scene's camera, hand-held".into(),
-            "0.55-1 m away, tilted up to 35 deg, towards every image corner (seeded errors), lens blur".into(),
-            format!("sigma {} px, sensor noise {} DN; k3 held at 0 (a mild lens). Thesis Sec. 3.4.2.", install::BLUR_SIGMA_PX, scene.noise.image_sigma_dn),
-        ],
-        out: out("camera.toml"),
-    })?;
+    let cam_summary = intrinsics_from_rendered_views(
+        &scene,
+        "conveyor",
+        &a.work.join("views"),
+        seed,
+        &made_by,
+        &out("camera.toml"),
+    )?;
 
     // 2. The belt plane.
     let mark = scene

@@ -301,21 +301,11 @@ pub fn run(a: &FamilyExperimentArgs) -> Result<(), CliError> {
         write_antenna_measurements(&scene, &placement, seed ^ 0xA11C_E5ED, &made_by, &meas)?;
         let antennas = cal.join("antennas.toml");
         if a.oracle_antennas {
-            let entries = scene
-                .reader
-                .antennas
-                .iter()
-                .map(|ant| {
-                    let p =
-                        placement.inverse_transform_point(&nalgebra::Point3::from(ant.position_m));
-                    crate::fusion::focus::calibration::AntennaEntry {
-                        port: ant.port,
-                        position_m: [p.x, p.y, p.z],
-                        residual_rms_m: None,
-                    }
-                })
-                .collect();
-            crate::fusion::focus::calibration::AntennaFile::new(entries)
+            let positions = scene.reader.antennas.iter().map(|ant| {
+                let p = placement.inverse_transform_point(&nalgebra::Point3::from(ant.position_m));
+                (ant.port, [p.x, p.y, p.z])
+            });
+            crate::fusion::focus::calibration::AntennaFile::from_positions(positions)
                 .save(&antennas)
                 .map_err(err)?;
         } else {

@@ -237,24 +237,24 @@ pub fn reference_aperture_occupied() -> Vec<Point3<f64>> {
     v
 }
 
-/// Median of `v` (`None` if empty).
-pub fn median(v: &[f64]) -> Option<f64> {
-    let mut s: Vec<f64> = v.iter().copied().filter(|x| x.is_finite()).collect();
-    if s.is_empty() {
-        return None;
-    }
-    s.sort_by(f64::total_cmp);
-    let n = s.len();
-    Some(if n % 2 == 1 {
-        s[n / 2]
-    } else {
-        0.5 * (s[n / 2 - 1] + s[n / 2])
-    })
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Median of `v` (`None` if empty).
+    fn median(v: &[f64]) -> Option<f64> {
+        let mut s: Vec<f64> = v.iter().copied().filter(|x| x.is_finite()).collect();
+        if s.is_empty() {
+            return None;
+        }
+        s.sort_by(f64::total_cmp);
+        let n = s.len();
+        Some(if n % 2 == 1 {
+            s[n / 2]
+        } else {
+            0.5 * (s[n / 2 - 1] + s[n / 2])
+        })
+    }
 
     #[test]
     fn residual_of_a_free_space_profile_is_zero_whatever_its_offset_and_pi_jumps() {

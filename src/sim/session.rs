@@ -148,7 +148,9 @@ pub fn scene_fingerprint(scene: &Scene) -> String {
 /// Whether the `.done` marker `done` says its session was simulated from `scene` by this
 /// world ([`scene_fingerprint`]); a missing, unreadable or different marker is `false`.
 pub fn finished_as(done: &Path, scene: &Scene) -> bool {
-    std::fs::read_to_string(done).is_ok_and(|t| t.trim() == scene_fingerprint(scene))
+    // A marker is one short line; anything larger (or a FIFO) is not one of ours.
+    crate::bounded_read::read_text_capped(done, 4096)
+        .is_ok_and(|t| t.trim() == scene_fingerprint(scene))
 }
 
 /// Simulates `scene` into `out` (created if missing). `label` is what the manifest calls the

@@ -114,6 +114,21 @@ impl AntennaFile {
         }
     }
 
+    /// A file holding uncalibrated positions (tape, truth, an estimate: no fit residual), one
+    /// per `(port, position_m)`.
+    pub fn from_positions(positions: impl IntoIterator<Item = (u16, [f64; 3])>) -> Self {
+        Self::new(
+            positions
+                .into_iter()
+                .map(|(port, position_m)| AntennaEntry {
+                    port,
+                    position_m,
+                    residual_rms_m: None,
+                })
+                .collect(),
+        )
+    }
+
     /// Every problem with the content.
     pub fn problems(&self) -> Vec<String> {
         let mut p = Vec::new();
