@@ -478,6 +478,9 @@ pub struct Object {
     /// Placement on the belt.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub belt: Option<BeltPlacement>,
+    /// Placement on a circular track (the thesis' toy train, Sec. 3.5.4).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub track: Option<TrackPlacement>,
     /// Tags on the box.
     #[serde(default)]
     pub tags: Vec<TagSpec>,
@@ -495,6 +498,32 @@ pub struct BeltPlacement {
     /// Offset from the belt's centreline, to the left of the direction of travel, metres.
     #[serde(default)]
     pub lane_m: f64,
+}
+
+/// A circular track on a horizontal surface, the object riding it anticlockwise seen from
+/// above (thesis Sec. 3.5.4: "the RFID-tagged toy train moves on the circular track at a speed
+/// of about 18cm/s", "3 laps anticlockwise" in about 30 s). The box's local x points along
+/// the direction of travel, its local z up; `yaw_deg` turns it about z from there.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrackPlacement {
+    /// The track's centre on the surface the object stands on, metres (world frame; the box's
+    /// bottom is at this z).
+    pub centre_m: [f64; 3],
+    /// The radius of the circle the box's centre follows, metres.
+    pub radius_m: f64,
+    /// Speed along the track, m/s.
+    pub speed_mps: f64,
+    /// Where on the circle the box is at scene time 0, degrees anticlockwise from world +x.
+    #[serde(default)]
+    pub start_deg: f64,
+}
+
+impl TrackPlacement {
+    /// The angle of the box's centre about the track's centre at `t_s`, radians.
+    pub fn angle_rad(&self, t_s: f64) -> f64 {
+        self.start_deg.to_radians() + self.speed_mps * t_s / self.radius_m
+    }
 }
 
 /// A tag on a box.
@@ -1499,11 +1528,23 @@ impl Scene {
             }
             c.finite(&format!("{k}.yaw_deg"), o.yaw_deg);
             let swept = o.array.as_ref().is_some_and(|a| a.sweep.is_some());
-            match (&o.position_m, &o.belt) {
-                (Some(p), None) => {
+            match (&o.position_m, &o.belt, &o.track) {
+                (Some(p), None, None) => {
                     c.point(&format!("{k}.position_m"), p);
                 }
-                (None, Some(bp)) => {
+                (None, None, Some(tp)) => {
+                    c.point(&format!("{k}.track.centre_m"), &tp.centre_m);
+                    c.positive(&format!("{k}.track.radius_m"), tp.radius_m, 100.0);
+                    c.range(&format!("{k}.track.speed_mps"), tp.speed_mps, 0.0, 10.0);
+                    c.finite(&format!("{k}.track.start_deg"), tp.start_deg);
+                    if swept {
+                        c.push(
+                            format!("{k}.track"),
+                            "an object with a swept array is placed by position_m, not on a track",
+                        );
+                    }
+                }
+                (None, Some(bp), None) => {
                     c.finite(&format!("{k}.belt.spawn_s"), bp.spawn_s);
                     if swept {
                         c.push(
@@ -1530,7 +1571,7 @@ impl Scene {
                         }
                     }
                 }
-                _ => c.push(k.clone(), "give exactly one of position_m and belt"),
+                _ => c.push(k.clone(), "give exactly one of position_m, belt and track"),
             }
             for (j, t) in o.tags.iter().enumerate() {
                 let tk = format!("{k}.tags[{j}]");
@@ -2228,6 +2269,25 @@ impl Scene {
             return (
                 Isometry3::from_parts(Translation3::from(centre), rot),
                 present,
+                vel,
+            );
+        }
+        if let Some(tp) = &obj.track {
+            let a = tp.angle_rad(t_s);
+            let (sin, cos) = a.sin_cos();
+            let centre = v3(tp.centre_m)
+                + Vector3::new(cos, sin, 0.0) * tp.radius_m
+                + Vector3::z() * (obj.size_m[2] / 2.0);
+            // Anticlockwise: the direction of travel is the tangent (−sin, cos, 0).
+            let heading = a + std::f64::consts::FRAC_PI_2;
+            let rot = UnitQuaternion::from_axis_angle(
+                &Vector3::z_axis(),
+                heading + obj.yaw_deg.to_radians(),
+            );
+            let vel = Vector3::new(-sin, cos, 0.0) * tp.speed_mps;
+            return (
+                Isometry3::from_parts(Translation3::from(centre), rot),
+                true,
                 vel,
             );
         }

@@ -150,14 +150,20 @@ pub enum NamedVariant {
     Spawn075,
     /// An ROI as large as the camera view.
     RoiFullView,
+    /// The thesis' own experiment (Sec. 3.5.4) on the shipped gantry: one tagged object on a
+    /// circular track inside the ROI at 18 cm/s, the belt (the desk) still, the ten
+    /// false-positive tags moved at random outside the ROI in the reading zone; a seed draws
+    /// the starting point ("30 times at different starting points") and the tags' paths.
+    ThesisSetup,
 }
 
 impl NamedVariant {
     /// All of them.
-    pub const ALL: [NamedVariant; 3] = [
+    pub const ALL: [NamedVariant; 4] = [
         NamedVariant::AntennasAcross,
         NamedVariant::Spawn075,
         NamedVariant::RoiFullView,
+        NamedVariant::ThesisSetup,
     ];
 
     /// Its name in tables and directories.
@@ -166,6 +172,7 @@ impl NamedVariant {
             NamedVariant::AntennasAcross => "antennas-across",
             NamedVariant::Spawn075 => "spawn-0.75s",
             NamedVariant::RoiFullView => "roi-full-view",
+            NamedVariant::ThesisSetup => "thesis-setup",
         }
     }
 }
@@ -542,6 +549,7 @@ pub fn named_variant(
                 polygon_m: None,
             });
         }
+        NamedVariant::ThesisSetup => thesis_setup(&mut s, seed)?,
     }
     let problems = s.validate();
     if problems.is_empty() {
@@ -552,6 +560,82 @@ pub fn named_variant(
             problems,
         })
     }
+}
+
+/// The track's radius in [`NamedVariant::ThesisSetup`], m. Assumed from Sec. 3.5.4: "3 laps"
+/// in "about 30 seconds" at "about 18cm/s" is a circumference of about 1.8 m (radius 0.29 m),
+/// and the track lies inside the 63 × 63 cm ROI; 0.25 m keeps the object's centre 6.5 cm
+/// inside the ROI's edges (3.4 laps in 30 s).
+pub const THESIS_TRACK_RADIUS_M: f64 = 0.25;
+
+/// The object's speed along the track, m/s (Sec. 3.5.4: "about 18cm/s").
+pub const THESIS_TRACK_SPEED_MPS: f64 = 0.18;
+
+/// How far from the ROI's centre the false-positive tags of [`NamedVariant::ThesisSetup`]
+/// move, m: from outside the ROI's corners (0.45 m for the 63 cm ROI) with a chord of 60° or
+/// less staying 0.52 m away, to 1.0 m, inside the reading zone of antennas 1.8 m up (assumed:
+/// the thesis says only "outside the ROI but in the RFID reading zone").
+pub const THESIS_FALSE_POSITIVE_RADIUS_M: [f64; 2] = [0.6, 1.0];
+
+/// [`NamedVariant::ThesisSetup`] applied to `s` (the shipped conveyor scene).
+fn thesis_setup(s: &mut Scene, seed: u64) -> Result<(), VariantError> {
+    let base_err = |why: &str| VariantError::Base {
+        scene: s.name.clone(),
+        why: why.to_owned(),
+    };
+    let Some(template) = s
+        .objects
+        .iter()
+        .find(|o| o.belt.is_some() && !o.tags.is_empty())
+        .cloned()
+    else {
+        return Err(base_err("the thesis setup needs a tagged belt box"));
+    };
+    let Some(belt) = s.world.belt.as_mut() else {
+        return Err(base_err("the thesis setup needs a belt (the desk)"));
+    };
+    belt.speed_mps = 0.0;
+    let desk_z = belt.origin_m[2];
+    let centre = s.roi.as_ref().map_or([0.0, 0.0], |r| r.centroid());
+    // Streams of their own, so that the start and each tag's path are independent draws.
+    let mut r = rng_of(seed.wrapping_add(0x7E5E_5E70));
+    let mut train = template;
+    train.id = 0;
+    train.belt = None;
+    train.track = Some(crate::sim::scene::TrackPlacement {
+        centre_m: [centre[0], centre[1], desk_z],
+        radius_m: THESIS_TRACK_RADIUS_M,
+        speed_mps: THESIS_TRACK_SPEED_MPS,
+        start_deg: uniform(&mut r, 0.0, 360.0),
+    });
+    s.objects.retain(|o| o.belt.is_none());
+    s.objects.insert(0, train);
+    let [r_lo, r_hi] = THESIS_FALSE_POSITIVE_RADIUS_M;
+    for t in &mut s.false_positive_tags {
+        // Four waypoints 20-60° apart about the ROI's centre, walked to and fro.
+        let mut angle = uniform(&mut r, 0.0, std::f64::consts::TAU);
+        let mut pts = Vec::with_capacity(6);
+        for _ in 0..4 {
+            let rad = uniform(&mut r, r_lo, r_hi);
+            let z = desk_z + uniform(&mut r, 0.0, 0.4);
+            pts.push([
+                centre[0] + rad * angle.cos(),
+                centre[1] + rad * angle.sin(),
+                z,
+            ]);
+            angle += uniform(&mut r, 20f64.to_radians(), 60f64.to_radians());
+        }
+        let back: Vec<[f64; 3]> = pts[1..3].iter().rev().copied().collect();
+        pts.extend(back);
+        t.position_m = None;
+        t.path = Some(TagPath {
+            waypoints_m: pts,
+            speed_mps: uniform(&mut r, 0.1, 0.5),
+            looping: true,
+            start_distance_m: uniform(&mut r, 0.0, 1.0),
+        });
+    }
+    Ok(())
 }
 
 #[cfg(test)]
@@ -665,5 +749,43 @@ mod tests {
         assert_eq!(spawn.reader, base.reader);
         let roi = named_variant(&base, NamedVariant::RoiFullView, 1, 30.0).unwrap();
         assert!(roi.roi.unwrap().size_m.unwrap()[1] > 1.0);
+    }
+
+    #[test]
+    fn the_thesis_setup_circles_one_object_inside_the_roi_with_tags_moving_outside_it() {
+        let base = conveyor();
+        let a = named_variant(&base, NamedVariant::ThesisSetup, 1, 30.0).unwrap();
+        let b = named_variant(&base, NamedVariant::ThesisSetup, 2, 30.0).unwrap();
+        assert_eq!(a.objects.iter().filter(|o| o.track.is_some()).count(), 1);
+        assert!(a.objects.iter().all(|o| o.belt.is_none()));
+        assert_eq!(a.world.belt.as_ref().unwrap().speed_mps, 0.0);
+        assert_eq!(a.reader, base.reader);
+        let start = |s: &Scene| s.objects[0].track.as_ref().unwrap().start_deg;
+        assert_ne!(start(&a), start(&b));
+        // Inside the ROI the whole time, about 3.4 laps in 30 s.
+        let mut travelled = 0.0;
+        let mut last: Option<nalgebra::Vector3<f64>> = None;
+        for k in 0..=300 {
+            let st = a.state_at(f64::from(k) * 0.1);
+            let o = &st.objects[0];
+            assert!(o.present && o.in_roi, "t = {}", st.t_s);
+            let p = o.pose.translation.vector;
+            if let Some(q) = last {
+                travelled += (p - q).norm();
+            }
+            last = Some(p);
+        }
+        let laps = travelled / (std::f64::consts::TAU * THESIS_TRACK_RADIUS_M);
+        assert!((laps - 3.44).abs() < 0.05, "{laps}");
+        // Ten false-positive tags, each moving, never nearer the ROI's centre than 0.6 m at a
+        // waypoint (the validator checks that no path touches the ROI).
+        assert_eq!(a.false_positive_tags.len(), base.false_positive_tags.len());
+        for t in &a.false_positive_tags {
+            let path = t.path.as_ref().unwrap();
+            assert!(t.position_m.is_none() && path.looping);
+            for w in &path.waypoints_m {
+                assert!(w[0].hypot(w[1]) >= 0.6 - 1e-12, "{w:?}");
+            }
+        }
     }
 }
