@@ -209,6 +209,10 @@ pub struct FocusParams {
     /// others.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub roi_rule: Option<crate::fusion::focus::RoiRule>,
+    /// `proposals_in_roi`: Eq. 3.39 chooses among the proposals inside `roi_m` only, the
+    /// thesis' pipeline as issue 12 item 5 reads it (default false: among all; methods with
+    /// the per-frame choice only, not `rf-focus-coherent`).
+    pub proposals_in_roi: bool,
     /// `chain_samples`: `rf-focus-coherent` chooses the object a tag rides over this many
     /// samples (when more than `samples_n`) and scores it over the last `samples_n`; ours,
     /// 0..=1000 (default 0: the score's window).
@@ -268,6 +272,7 @@ impl Default for FocusParams {
             reach_bound_m: 0.08,
             roi_m: None,
             roi_rule: None,
+            proposals_in_roi: false,
             chain_samples: 0,
             coherence_run_samples: 0,
             coherence_per_antenna: false,

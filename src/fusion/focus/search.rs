@@ -53,9 +53,24 @@ pub fn best_centre_proposal(
     reach_before: f64,
     reach_after: f64,
 ) -> Option<CentreChoice> {
+    best_centre_proposal_among(before, centre, after, reach_before, reach_after, |_| true)
+}
+
+/// [`best_centre_proposal`] over the proposals `eligible` accepts only, in all three frames
+/// (e.g. those inside the ROI: [`FocusParams::proposals_in_roi`](super::tracker::FocusParams));
+/// indices stay those of the full frame.
+pub fn best_centre_proposal_among(
+    before: FrameScores<'_>,
+    centre: FrameScores<'_>,
+    after: FrameScores<'_>,
+    reach_before: f64,
+    reach_after: f64,
+    eligible: impl Fn(&Point3<f64>) -> bool,
+) -> Option<CentreChoice> {
     let best_within = |frame: &FrameScores<'_>, x: &Point3<f64>, reach: f64| -> Option<f64> {
         frame
             .iter()
+            .filter(|(p, _)| eligible(p))
             .filter(|(p, _)| (*p - x).norm() <= reach)
             .map(|(_, s)| s)
             .fold(None, |acc: Option<f64>, s| {
@@ -64,6 +79,9 @@ pub fn best_centre_proposal(
     };
     let mut best: Option<CentreChoice> = None;
     for (j, (x, sj)) in centre.iter().enumerate() {
+        if !eligible(x) {
+            continue;
+        }
         let Some(si) = best_within(&before, x, reach_before) else {
             continue;
         };
@@ -209,6 +227,32 @@ pub(crate) mod tests {
         assert_eq!(choice.index, 0);
         assert!((choice.triple_score - (0.8 + 0.9 + 0.85) / 3.0).abs() < 1e-15);
         assert_eq!(choice.centre_score, 0.9);
+    }
+
+    #[test]
+    fn among_the_eligible_proposals_only_with_the_frame_s_own_indices() {
+        // Two objects moving side by side, at x ≈ 0 (inside x < 0.3) and x ≈ 0.5 (outside);
+        // the outside one matches better.
+        let frame = |dy: f64| [proposal(0.5, dy), proposal(0.0, dy)];
+        let (b, c, a) = (frame(0.0), frame(0.01), frame(0.02));
+        let scores = [0.99, 0.9];
+        let fs = |p| FrameScores {
+            proposals: p,
+            scores: &scores,
+        };
+        let all = best_centre_proposal(fs(&b), fs(&c), fs(&a), 0.08, 0.08).unwrap();
+        assert_eq!(all.index, 0);
+        let inside = |p: &Point3<f64>| p.x < 0.3;
+        let gated = best_centre_proposal_among(fs(&b), fs(&c), fs(&a), 0.08, 0.08, inside).unwrap();
+        assert_eq!((gated.index, gated.centre_score), (1, 0.9));
+        // No eligible proposal in a neighbouring frame: no triple.
+        let out = [proposal(0.5, 0.0)];
+        let one = [0.99];
+        let fo = FrameScores {
+            proposals: &out,
+            scores: &one,
+        };
+        assert!(best_centre_proposal_among(fo, fs(&c), fs(&a), 0.08, 0.08, inside).is_none());
     }
 
     #[test]

@@ -36,7 +36,7 @@ use super::offsets::PhaseOffsetTable;
 use super::phase::phase_period_distance_m;
 use super::scorer::{MatchScorer, Method, ScoreInput, ScoreSkip, TrackStart};
 use super::search::{
-    best_centre_proposal, is_in_roi, roi_weight, trajectory_score, CentreChoice, FrameScores,
+    best_centre_proposal_among, is_in_roi, roi_weight, trajectory_score, CentreChoice, FrameScores,
     RoiRule,
 };
 
@@ -78,6 +78,12 @@ pub struct FocusParams {
     /// How steps outside `roi_m` count; `None`: the method's
     /// [`default_roi_rule`](Method::default_roi_rule).
     pub roi_rule: Option<RoiRule>,
+    /// Eq. 3.39 chooses among the proposals inside `roi_m` only (issue 12 item 5 reads the
+    /// thesis' pipeline so: "proposals inside the ROI before the best one is chosen"); false:
+    /// among every proposal, a step on one outside counting as `roi_rule` says. Methods with
+    /// Eq. 3.39's per-frame choice only (not `rf-focus-coherent`, whose chain follows an
+    /// object across the ROI's border).
+    pub proposals_in_roi: bool,
 }
 
 impl Default for FocusParams {
@@ -91,6 +97,7 @@ impl Default for FocusParams {
             max_tags: 1024,
             roi_m: None,
             roi_rule: None,
+            proposals_in_roi: false,
             chain_samples: 0,
             coherence: CoherenceModel::default(),
         }
@@ -548,7 +555,8 @@ impl FocusTracker {
                 track.samples.get(len - 2),
                 track.samples.get(len - 1),
             ) {
-                let choice = best_centre_proposal(
+                let gate = self.params.proposals_in_roi.then_some(self.params.roi_m);
+                let choice = best_centre_proposal_among(
                     FrameScores {
                         proposals: &b.proposals,
                         scores: &b.scores,
@@ -563,6 +571,7 @@ impl FocusTracker {
                     },
                     reach(b, c),
                     reach(c, a),
+                    |p| gate.is_none_or(|roi| in_region(roi, p)),
                 );
                 if choice.is_none() {
                     self.counters.infeasible_centres += 1;

@@ -5,6 +5,7 @@
 use super::*;
 use crate::fusion::focus::observation::{Antenna, AntennaPhase};
 use crate::fusion::focus::offsets::OffsetEntry;
+use crate::fusion::focus::search::best_centre_proposal;
 use crate::fusion::focus::search::tests::brute_force;
 use crate::fusion::focus::RoiRule;
 use crate::results::PixelBox;
