@@ -213,6 +213,10 @@ pub struct FocusParams {
     /// thesis' pipeline as issue 12 item 5 reads it (default false: among all; methods with
     /// the per-frame choice only, not `rf-focus-coherent`).
     pub proposals_in_roi: bool,
+    /// `snap_output_box`: methods with Eq. 3.39's per-frame choice report the most
+    /// object-like proposal near the chosen one as the trajectory's box, as
+    /// `rf-focus-coherent` does (default false: the chosen proposal, Eq. 3.40 as written).
+    pub snap_output_box: bool,
     /// `chain_samples`: `rf-focus-coherent` chooses the object a tag rides over this many
     /// samples (when more than `samples_n`) and scores it over the last `samples_n`; ours,
     /// 0..=1000 (default 0: the score's window).
@@ -273,6 +277,7 @@ impl Default for FocusParams {
             roi_m: None,
             roi_rule: None,
             proposals_in_roi: false,
+            snap_output_box: false,
             chain_samples: 0,
             coherence_run_samples: 0,
             coherence_per_antenna: false,

@@ -199,6 +199,7 @@ pub fn tracker_params(p: &FocusParams) -> TrackerParams {
         roi_m: p.roi_m,
         roi_rule: p.roi_rule,
         proposals_in_roi: p.proposals_in_roi,
+        snap_output_box: p.snap_output_box,
         chain_samples: p.chain_samples as usize,
         coherence: crate::fusion::focus::coherence::CoherenceModel {
             per_antenna: p.coherence_per_antenna,

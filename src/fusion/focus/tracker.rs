@@ -84,6 +84,12 @@ pub struct FocusParams {
     /// Eq. 3.39's per-frame choice only (not `rf-focus-coherent`, whose chain follows an
     /// object across the ROI's border).
     pub proposals_in_roi: bool,
+    /// The methods with Eq. 3.39's per-frame choice report, as the trajectory's box, the most
+    /// object-like proposal centred within δ_P/2 of the chosen one (the rule
+    /// `rf-focus-coherent` always applies), instead of the chosen proposal itself: one
+    /// output-box rule for every method when comparing their localisation (issue 12 item 5).
+    /// Default false (the thesis' Eq. 3.40 as written).
+    pub snap_output_box: bool,
 }
 
 impl Default for FocusParams {
@@ -98,6 +104,7 @@ impl Default for FocusParams {
             roi_m: None,
             roi_rule: None,
             proposals_in_roi: false,
+            snap_output_box: false,
             chain_samples: 0,
             coherence: CoherenceModel::default(),
         }
@@ -675,12 +682,24 @@ impl FocusTracker {
                 trajectory_score(&centres)
             }
         };
+        let snap = self.params.snap_output_box;
         let trajectory = interior
-            .map(|s| TrajectoryStep {
-                t: s.t,
-                proposal: s.centre.and_then(|c| s.proposals.get(c.index).copied()),
-                score: s.centre.map_or(0.0, |c| c.centre_score),
-                sample: s.sample,
+            .map(|s| {
+                // The chosen proposal's box, or (`snap_output_box`) the most object-like
+                // proposal centred on the same spot, as rf-focus-coherent reports.
+                let j = s.centre.map(|c| {
+                    if snap {
+                        most_objectlike_near(&s.proposals, c.index, reach_m / 2.0)
+                    } else {
+                        c.index
+                    }
+                });
+                TrajectoryStep {
+                    t: s.t,
+                    proposal: j.and_then(|j| s.proposals.get(j).copied()),
+                    score: s.centre.map_or(0.0, |c| c.centre_score),
+                    sample: s.sample,
+                }
             })
             .collect();
         Some(Decision {
