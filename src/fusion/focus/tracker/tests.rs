@@ -245,6 +245,52 @@ fn conveyor_tag_is_matched_to_its_box_and_the_outside_tag_is_not() {
 }
 
 #[test]
+fn snap_output_box_reports_the_object_not_its_part_and_leaves_the_scores_alone() {
+    // The conveyor with a part of box 0 (a smaller proposal 1 cm off its centre, listed after
+    // the boxes: proposals come most object-like first) that Eq. 3.39 may choose instead.
+    let run = |snap: bool| {
+        let mut s = setup(Method::RfFocus);
+        s.params.snap_output_box = snap;
+        let mut tracker = FocusTracker::new(s).unwrap();
+        let mut world = Conveyor {
+            rng: ChaCha8Rng::seed_from_u64(3),
+            noise: Normal::new(0.0, 0.03).unwrap(),
+        };
+        let mut out = Vec::new();
+        for k in 0..150 {
+            let (mut proposals, tags) = world.frame(k);
+            let part = Conveyor::boxes(k)[0] + Vector3::new(0.01, 0.0, 0.0);
+            proposals.push(proposal_at(part, 3.0));
+            out.extend(
+                tracker
+                    .push_frame(k * FRAME_NS, &proposals, &tags)
+                    .into_iter()
+                    .filter(|d| d.epc == epc(1)),
+            );
+        }
+        out
+    };
+    let (plain, snapped) = (run(false), run(true));
+    assert_eq!(plain.len(), snapped.len());
+    let mut parts = 0;
+    for (p, s) in plain.iter().zip(&snapped) {
+        assert_eq!((p.score, p.in_roi), (s.score, s.in_roi));
+        for (a, b) in p.trajectory.iter().zip(&s.trajectory) {
+            let truth = Conveyor::boxes(a.t / FRAME_NS)[0];
+            // Where the plain rule reports box 0 or its part, the snapped one reports box 0.
+            if let (Some(pa), Some(pb)) = (a.proposal, b.proposal) {
+                if (pa.world - truth).norm() < 0.02 {
+                    assert!((pb.world - truth).norm() < 1e-9, "{pb:?}");
+                    parts += usize::from((pa.world - truth).norm() > 1e-9);
+                }
+            }
+        }
+    }
+    // The part was chosen at some steps (else the test shows nothing).
+    assert!(parts > 0);
+}
+
+#[test]
 fn a_tag_leaving_the_roi_keeps_its_object_and_loses_score() {
     // The ROI ends at x = 0: A's box 0 crosses it at frame 50, box 2 (no tag) at frame 75.
     // While A's window straddles the border, box 2 is wholly inside and box 0 partly outside;
