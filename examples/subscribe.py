@@ -171,6 +171,11 @@ class TaskHealth(ctypes.Structure):
         ("self_cal_samples", u64),
         ("self_cal_residual_rad", f64),
         ("self_cal_loaded_residual_rad", f64),
+        ("vo_state", u8),
+        ("reserved3", u8 * 3),
+        ("vo_maps", u32),
+        ("vo_tracked", u64),
+        ("vo_lost", u64),
     ]
 
 
@@ -194,7 +199,7 @@ class StatusPayload(ctypes.Structure):
 
     @staticmethod
     def type_name():
-        return "TagsightStatusV2"
+        return "TagsightStatusV3"
 
 
 class DecodeError(Exception):
@@ -263,6 +268,7 @@ def roi_event_fields(p):
 TASK_KINDS = ["unknown", "reads", "focus", "mvo", "orien3d"]
 TASK_STATES = ["starting", "running", "waiting", "restarting", "stopped"]
 SELF_CAL_STATES = ["off", "collecting", "converging", "converged", "drifting", "not_converging"]
+VO_STATES = [None, "initialising", "tracking", "lost"]  # 0: no visual odometry
 
 
 def status_fields(p):
@@ -289,9 +295,16 @@ def status_fields(p):
                         "residual_rad": t.self_cal_residual_rad,
                         "loaded_residual_rad": t.self_cal_loaded_residual_rad,
                         "applied": t.self_cal_applied}
+        if t.vo_state >= len(VO_STATES):
+            raise DecodeError(f"tasks[{i}].vo_state is {t.vo_state}, "
+                              "which this layout does not define")
+        vo = None
+        if t.vo_state != 0:
+            vo = {"state": VO_STATES[t.vo_state], "maps": t.vo_maps, "tracked": t.vo_tracked,
+                  "lost": t.vo_lost}
         tasks.append({"task": t.task, "kind": TASK_KINDS[t.kind], "state": TASK_STATES[t.state],
                       "samples": t.samples, "lag_drops": t.lag_drops, "results": t.results,
-                      "restarts": t.restarts, "self_calibration": self_cal})
+                      "restarts": t.restarts, "self_calibration": self_cal, "vo": vo})
     flag = lambda bit: bool(p.flags & (1 << bit))  # noqa: E731
     return {
         "uptime_ns": p.uptime_ns,

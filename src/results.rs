@@ -226,6 +226,66 @@ pub struct TaskHealth {
     /// A focus task's self-calibration from traffic; `None` when it is off (or the task is
     /// not a focus task).
     pub self_calibration: Option<SelfCalibrationHealth>,
+    /// An `mvo` task's visual odometry (issue 13: tracking loss detected, reported, and
+    /// re-initialised); `None` when the task has none (a known path, or not an mvo task).
+    pub vo: Option<VoHealth>,
+}
+
+/// Where an `mvo` task's visual odometry stands, after the last frame it was given.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum VoState {
+    /// No frame yet, or building a map (two-view initialisation).
+    #[default]
+    Initialising,
+    /// The last frame was tracked: a pose.
+    Tracking,
+    /// The last frame was lost (too few features, matches or inliers, no parallax, a
+    /// non-finite or out-of-order pose); the next frames re-initialise a map.
+    Lost,
+}
+
+impl VoState {
+    /// Its number in the status payload (0 is "no visual odometry").
+    pub fn code(self) -> u8 {
+        match self {
+            VoState::Initialising => 1,
+            VoState::Tracking => 2,
+            VoState::Lost => 3,
+        }
+    }
+
+    /// The state of a payload number; `None` for 0 (no VO) and undefined numbers.
+    pub fn from_code(code: u8) -> Option<Self> {
+        match code {
+            1 => Some(VoState::Initialising),
+            2 => Some(VoState::Tracking),
+            3 => Some(VoState::Lost),
+            _ => None,
+        }
+    }
+
+    /// Its name in JSON.
+    pub fn name(self) -> &'static str {
+        match self {
+            VoState::Initialising => "initialising",
+            VoState::Tracking => "tracking",
+            VoState::Lost => "lost",
+        }
+    }
+}
+
+/// An `mvo` task's visual odometry, as the status service reports it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Default)]
+pub struct VoHealth {
+    /// After the last frame.
+    pub state: VoState,
+    /// Maps started: 1 without a loss, each further one a re-initialisation.
+    pub maps: u32,
+    /// Frames tracked so far.
+    pub tracked: u64,
+    /// Frames lost so far (every reason).
+    pub lost: u64,
 }
 
 /// A focus task's self-calibration (`fusion::focus::calibration::self_calibration`), as the

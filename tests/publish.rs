@@ -25,7 +25,7 @@ use tagsight::publish::payload::{self, PayloadKind};
 use tagsight::publish::{service_name, PublishError, PublishSettings, Publisher, PublisherThread};
 use tagsight::results::{
     Identity, Orientation, PixelBox, Position, RoiEvent, RoiEventKind, Status, SyncedRead,
-    TaskHealth, TaskResult, TaskState, Trajectory, TrajectoryPoint,
+    TaskHealth, TaskResult, TaskState, Trajectory, TrajectoryPoint, VoHealth, VoState,
 };
 
 /// Polls of at most this long, this many times, for anything awaited (about 30 s in all).
@@ -196,16 +196,23 @@ fn status() -> Status {
                 results: 999,
                 restarts: 0,
                 self_calibration: None,
+                vo: None,
             },
             TaskHealth {
                 task: 1,
-                kind: "orien3d".into(),
+                kind: "mvo".into(),
                 state: TaskState::Restarting,
                 samples: 20,
                 lag_drops: 0,
                 results: 2,
                 restarts: 5,
                 self_calibration: None,
+                vo: Some(VoHealth {
+                    state: VoState::Lost,
+                    maps: 3,
+                    tracked: 1500,
+                    lost: 42,
+                }),
             },
         ],
     }
@@ -287,6 +294,10 @@ fn expected_status(s: &Status, sequence: u64) -> Value {
                     "channels": c.channels, "samples": c.samples,
                     "residual_rad": c.residual_rms_rad,
                     "loaded_residual_rad": c.loaded_residual_rms_rad, "applied": c.applied,
+                })),
+                "vo": t.vo.map(|v| json!({
+                    "state": v.state.name(), "maps": v.maps, "tracked": v.tracked,
+                    "lost": v.lost,
                 })),
             })
         })
@@ -513,7 +524,11 @@ fn every_result_kind_reaches_a_rust_subscriber_field_for_field() {
     assert_eq!(p.clock_offset_ns, -1_500_000);
     assert_eq!(
         (p.tasks[1].kind, p.tasks[1].state, p.tasks[1].restarts),
-        (4, 3, 5)
+        (3, 3, 5)
+    );
+    assert_eq!(
+        (p.tasks[1].vo_state, p.tasks[1].vo_maps, p.tasks[1].vo_lost),
+        (3, 3, 42)
     );
     assert_eq!(payload::decode_status(&p).expect("decode").1, status());
 

@@ -129,6 +129,7 @@ pub async fn serve(cfg: Config, config_path: &Path, input: Input) -> Result<RunS
     )
     .map_err(setup)?;
     let focus_counters = built.focus;
+    let mvo_counters = built.mvo;
     let tasks = built.specs;
     let graph = Graph::start(GraphSpec {
         delivery: if lossless {
@@ -225,6 +226,7 @@ pub async fn serve(cfg: Config, config_path: &Path, input: Input) -> Result<RunS
                 let (mut s, next) = status(&counters, graph.tasks(), started, &snap, now, cfg.reader.antennas.len());
                 snap = next;
                 app::add_self_calibration(&mut s, &focus_counters);
+                app::add_vo_health(&mut s, &mvo_counters);
                 if let Some(c) = &camera {
                     let n = c.counts();
                     s.camera_up = n.delivered > camera_delivered;

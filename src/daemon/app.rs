@@ -289,6 +289,18 @@ pub fn add_self_calibration(
     }
 }
 
+/// Puts each mvo task's visual odometry state (from its shared counters) into its entry of
+/// `status`.
+pub fn add_vo_health(status: &mut crate::results::Status, mvo: &[(TaskId, SharedMvoCounters)]) {
+    for (id, shared) in mvo {
+        let Ok(c) = shared.lock() else { continue };
+        let Some(vo) = c.vo_health() else { continue };
+        for h in status.tasks.iter_mut().filter(|h| h.task == *id) {
+            h.vo = Some(vo);
+        }
+    }
+}
+
 /// A sink that keeps nothing: the tasks [`check_tasks`] builds never run.
 struct DiscardSink;
 

@@ -64,6 +64,7 @@ impl TaskCounters {
             results: self.results.load(Ordering::Relaxed),
             restarts: self.restarts.load(Ordering::Relaxed),
             self_calibration: None,
+            vo: None,
         }
     }
 }

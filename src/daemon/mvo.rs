@@ -36,7 +36,7 @@ use crate::fusion::mvo::{
     TagEstimate,
 };
 use crate::model::Epc;
-use crate::results::{Position, PositionFamily, TaskId, TaskResult};
+use crate::results::{Position, PositionFamily, TaskId, TaskResult, VoState};
 use crate::source::replay::poses::{read_session_poses, PosesError};
 use crate::sync::{MatchedRead, SyncedSample};
 use crate::vision::plane::CameraIntrinsics;
@@ -425,6 +425,8 @@ pub struct MvoTaskCounters {
     pub vo_lost: BTreeMap<String, u64>,
     /// Maps VO started (1 without a loss; each further one is a re-initialisation).
     pub vo_maps: u64,
+    /// Where VO stands after the last frame (`None`: no VO, a known path).
+    pub vo_state: Option<crate::results::VoState>,
     /// Time spent in VO, summed over frames, ns (host monotonic clock).
     pub vo_ns: u64,
     /// The current map's anchor: the first tracked frame's time, UTC ns (the frame the
@@ -499,6 +501,19 @@ fn line_fit_at(poses: &[&TimedPose], t_us: i64) -> Option<Vector3<f64>> {
     v.iter().all(|x| x.is_finite()).then_some(v)
 }
 
+impl MvoTaskCounters {
+    /// The VO part of the task's `status` entry; `None` without VO.
+    pub fn vo_health(&self) -> Option<crate::results::VoHealth> {
+        let state = self.vo_state?;
+        Some(crate::results::VoHealth {
+            state,
+            maps: u32::try_from(self.vo_maps).unwrap_or(u32::MAX),
+            tracked: self.vo_tracked,
+            lost: self.vo_lost.values().sum(),
+        })
+    }
+}
+
 /// The counters, shared with whoever reports them.
 pub type SharedMvoCounters = Arc<Mutex<MvoTaskCounters>>;
 
@@ -558,6 +573,8 @@ impl MvoTask {
         };
         let counters = MvoTaskCounters {
             pose_source: poses.name().to_owned(),
+            // Initialising until the first frame says otherwise (VO only).
+            vo_state: matches!(poses, TaskPoses::Vo(_)).then_some(VoState::Initialising),
             ..MvoTaskCounters::default()
         };
         let (poses, vo) = match poses {
@@ -617,11 +634,13 @@ impl MvoTask {
         let pose = match (&f.state, f.pose) {
             (TrackingState::Tracking, Some(p)) => p,
             (TrackingState::Lost(r), _) => {
+                c.vo_state = Some(VoState::Lost);
                 bump(&mut c.vo_lost, lost_kind(r));
                 tracing::debug!(frame = frame.index, reason = %r, "visual odometry lost the frame");
                 return;
             }
             _ => {
+                c.vo_state = Some(VoState::Initialising);
                 c.vo_initialising += 1;
                 return;
             }
@@ -666,11 +685,13 @@ impl MvoTask {
         if !(position.iter().all(|v| v.is_finite())
             && rotation.coords.iter().all(|v| v.is_finite()))
         {
+            c.vo_state = Some(VoState::Lost);
             bump(&mut c.vo_lost, "non_finite");
             return;
         }
         let time_us = frame.utc_ns.div_euclid(1000);
         if run.raw.back().is_some_and(|r| r.time_us >= time_us) {
+            c.vo_state = Some(VoState::Lost);
             bump(&mut c.vo_lost, "out_of_order");
             return;
         }
@@ -680,6 +701,7 @@ impl MvoTask {
             rotation: Some(rotation),
         });
         run.unemitted += 1;
+        c.vo_state = Some(VoState::Tracking);
         c.vo_tracked += 1;
         self.emit_smoothed(false, out);
     }
@@ -1148,5 +1170,11 @@ mod tests {
         assert_eq!(c.reads_skipped.get("pose_missing"), Some(&100), "{c:?}");
         assert!(out.is_empty(), "{out:?}");
         assert_eq!(c.vo_anchor_utc_ns, None);
+        // What `status` gets: lost after the last frame, no map, two frames lost.
+        let vo = c.vo_health().expect("a VO task reports its VO");
+        assert_eq!(
+            (vo.state, vo.maps, vo.tracked, vo.lost),
+            (crate::results::VoState::Lost, 0, 0, 2)
+        );
     }
 }

@@ -25,7 +25,7 @@ use crate::model::{Epc, TagRead, Timestamp};
 use crate::results::{
     Identity, Orientation, PixelBox, Position, PositionFamily, RoiEvent, RoiEventKind,
     SelfCalibrationHealth, Status, SyncedRead, TaskHealth, TaskId, TaskResult, TaskState,
-    Trajectory, TrajectoryPoint,
+    Trajectory, TrajectoryPoint, VoHealth, VoState,
 };
 
 /// Version of every payload layout in this file. Bumped on any change of a payload's bytes;
@@ -466,7 +466,7 @@ pub fn task_state_name(s: TaskState) -> &'static str {
 
 /// One task's health in [`StatusPayload`].
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
-#[type_name("TagsightTaskHealthV2")]
+#[type_name("TagsightTaskHealthV3")]
 #[repr(C)]
 pub struct TaskHealthPayload {
     /// The task's id.
@@ -503,6 +503,17 @@ pub struct TaskHealthPayload {
     pub self_cal_residual_rad: f64,
     /// The calibration in use, over the same samples, rad.
     pub self_cal_loaded_residual_rad: f64,
+    /// An mvo task's visual odometry ([`VoState::code`]): 0 none (every other `vo_*` field
+    /// zero), 1 initialising, 2 tracking, 3 lost.
+    pub vo_state: u8,
+    /// Zero.
+    pub reserved3: [u8; 3],
+    /// Maps VO started (each after the first a re-initialisation).
+    pub vo_maps: u32,
+    /// Frames VO tracked.
+    pub vo_tracked: u64,
+    /// Frames VO lost.
+    pub vo_lost: u64,
 }
 
 /// `flags` bits of [`StatusPayload`].
@@ -525,7 +536,7 @@ pub mod status_flags {
 
 /// Service `status`: the daemon's health, about once a second.
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("TagsightStatusV2")]
+#[type_name("TagsightStatusV3")]
 #[repr(C)]
 pub struct StatusPayload {
     /// `task` is [`NO_TASK`]; `utc_ns`: when the status was taken.
@@ -593,8 +604,11 @@ const _: () = {
     assert!(s::<PositionPayload>() == 24 + 64 + 24 + 8 + 8 + 4 + 4 + 1 + 7);
     assert!(s::<OrientationPayload>() == 24 + 64 + 64 + 3 * 8);
     assert!(s::<RoiEventPayload>() == 24 + 64 + 24 + 8 + 4 + 4 + 1 + 7);
-    assert!(s::<TaskHealthPayload>() == 2 + 1 + 1 + 1 + 1 + 2 + 4 * 8 + 2 + 2 + 4 + 3 * 8);
-    assert!(s::<StatusPayload>() == 24 + 3 * 8 + 8 * MAX_ANTENNAS + 4 * 8 + 3 + 5 + 72 * MAX_TASKS);
+    assert!(
+        s::<TaskHealthPayload>()
+            == 2 + 1 + 1 + 1 + 1 + 2 + 4 * 8 + 2 + 2 + 4 + 3 * 8 + 1 + 3 + 4 + 2 * 8
+    );
+    assert!(s::<StatusPayload>() == 24 + 3 * 8 + 8 * MAX_ANTENNAS + 4 * 8 + 3 + 5 + 96 * MAX_TASKS);
     assert!(core::mem::align_of::<StatusPayload>() == 8);
     assert!(EPC_CAPACITY <= u8::MAX as usize);
     assert!(MAX_TASKS <= u8::MAX as usize);
@@ -981,6 +995,11 @@ pub fn from_status(s: &Status, sequence: u64) -> Result<StatusPayload, EncodeErr
             self_cal_loaded_residual_rad: finite(c.loaded_residual_rms_rad, || {
                 format!("tasks[{}].self_cal_loaded_residual_rad", t.task)
             })?,
+            vo_state: t.vo.map_or(0, |v| v.state.code()),
+            reserved3: [0; 3],
+            vo_maps: t.vo.map_or(0, |v| v.maps),
+            vo_tracked: t.vo.map_or(0, |v| v.tracked),
+            vo_lost: t.vo.map_or(0, |v| v.lost),
         };
     }
     Ok(out)
@@ -1335,6 +1354,18 @@ pub fn decode_status(
                 applied: t.self_cal_applied,
             })
         };
+        let vo = match t.vo_state {
+            0 => None,
+            code => Some(VoHealth {
+                state: VoState::from_code(code).ok_or_else(|| DecodeError::Undefined {
+                    field: format!("tasks[{i}].vo_state"),
+                    value: u64::from(code),
+                })?,
+                maps: t.vo_maps,
+                tracked: t.vo_tracked,
+                lost: t.vo_lost,
+            }),
+        };
         health.push(TaskHealth {
             task: t.task,
             kind: kind.name().to_owned(),
@@ -1344,6 +1375,7 @@ pub fn decode_status(
             results: t.results,
             restarts: t.restarts,
             self_calibration,
+            vo,
         });
     }
     let flag = |bit: u8| p.flags & bit != 0;
@@ -1526,6 +1558,12 @@ pub fn status_json(p: &StatusPayload) -> Result<Value, DecodeError> {
                     "loaded_residual_rad": c.loaded_residual_rms_rad,
                     "applied": c.applied,
                 })),
+                "vo": t.vo.map(|v| json!({
+                    "state": v.state.name(),
+                    "maps": v.maps,
+                    "tracked": v.tracked,
+                    "lost": v.lost,
+                })),
             })
         })
         .collect();
@@ -1608,6 +1646,12 @@ mod tests {
                         residual_rms_rad: 0.21,
                         loaded_residual_rms_rad: 0.43,
                         applied: 1,
+                    }),
+                    vo: (i % 4 == 2).then_some(VoHealth {
+                        state: [VoState::Initialising, VoState::Tracking, VoState::Lost][i % 3],
+                        maps: 2,
+                        tracked: 900 + i as u64,
+                        lost: 12,
                     }),
                 })
                 .collect(),
@@ -1981,10 +2025,15 @@ mod tests {
         for k in PayloadKind::ALL {
             assert_eq!(PayloadKind::from_service(k.service()), Some(k));
             assert!(k.type_name().starts_with("Tagsight"));
-            let v = LAYOUT_VERSION;
+            // A payload whose own fields changed carries its own V<n> (docs/IPC.md "Changing
+            // a layout"): status became V3 with the VO fields of its task entries.
+            let v = match k {
+                PayloadKind::Status => 3,
+                _ => LAYOUT_VERSION,
+            };
             assert!(
                 k.type_name().ends_with(&format!("V{v}")),
-                "{} must carry layout version {v}",
+                "{} must carry version {v}",
                 k.type_name()
             );
         }
@@ -2092,6 +2141,11 @@ mod doc_tests {
                     self_cal_samples: "u64",
                     self_cal_residual_rad: "f64",
                     self_cal_loaded_residual_rad: "f64",
+                    vo_state: "u8",
+                    reserved3: "u8[3]",
+                    vo_maps: "u32",
+                    vo_tracked: "u64",
+                    vo_lost: "u64",
                 }
             ),
             layout!(
@@ -2171,7 +2225,7 @@ mod doc_tests {
                 }
             ),
             layout!(
-                "TagsightStatusV2",
+                "TagsightStatusV3",
                 StatusPayload {
                     header: "Header",
                     uptime_ns: "i64",
