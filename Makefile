@@ -5,7 +5,8 @@
 # make demo   build, start the R420 emulator, run an inventory against it, print the reads
 # make test   deps, then format check, clippy (no warnings), the whole test suite
 # make bench  the decode and camera-conversion benchmarks (criterion) and the sllurp baseline
-# make fuzz   run each cargo-fuzz target for FUZZ_SECONDS (needs cargo-fuzz)
+# make fuzz   run each cargo-fuzz target for FUZZ_SECONDS (needs cargo-fuzz): fuzz/ (llrp) and
+#             fuzz/tagsight/ (the tagsight crate's file decoders)
 # make release  build the release binary, as yourself: $(TARGET_DIR)/release/tagsight
 # make install  install that binary with the systemd unit, the sysusers and tmpfiles files and
 #             the example configuration (PREFIX, DESTDIR, SYSCONFDIR aware; an existing
@@ -126,6 +127,10 @@ fuzz:
 	cd fuzz && for t in decode_message framer capture; do \
 	  mkdir -p corpus/$$t && cp -n seeds/$$t/* corpus/$$t/ 2>/dev/null; \
 	  RUSTC_BOOTSTRAP=1 cargo fuzz run $$t corpus/$$t -- -max_total_time=$(FUZZ_SECONDS) || exit 1; \
+	done
+	cd fuzz/tagsight && for t in avi_index frames_csv manifest config; do \
+	  mkdir -p corpus/$$t && cp -n seeds/$$t/* corpus/$$t/ 2>/dev/null; \
+	  RUSTC_BOOTSTRAP=1 cargo fuzz run --fuzz-dir . $$t corpus/$$t -- -max_total_time=$(FUZZ_SECONDS) || exit 1; \
 	done
 
 release:
