@@ -43,5 +43,6 @@ pub mod record;
 pub mod results;
 pub mod sim;
 pub mod source;
+pub mod stats;
 pub mod sync;
 pub mod vision;

@@ -144,19 +144,6 @@ pub fn positions_in_world(
     (out, stale)
 }
 
-fn median(mut v: Vec<f64>) -> Option<f64> {
-    if v.is_empty() {
-        return None;
-    }
-    v.sort_by(f64::total_cmp);
-    let n = v.len();
-    Some(if n % 2 == 1 {
-        v[n / 2]
-    } else {
-        0.5 * (v[n / 2 - 1] + v[n / 2])
-    })
-}
-
 /// Scores `positions` (each tag's final one) against `truth`; `true_scale` is γ of the path
 /// (1 for a metric path); `latency_ms_per_array` as measured by the task.
 pub fn evaluate_positions(
@@ -231,7 +218,7 @@ pub fn evaluate_positions(
         .count();
     MvoReport {
         mean_error_m: (n > 0).then(|| errors.iter().sum::<f64>() / n as f64),
-        median_error_m: median(errors),
+        median_error_m: crate::stats::median(&mut errors),
         per_axis_error_m: (n > 0).then(|| axis.map(|a| a / n as f64)),
         scale_error: (n > 0).then(|| scale_errors.iter().sum::<f64>() / n as f64),
         latency_ms_per_array,

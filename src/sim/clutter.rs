@@ -241,19 +241,10 @@ pub fn reference_aperture_occupied() -> Vec<Point3<f64>> {
 mod tests {
     use super::*;
 
-    /// Median of `v` (`None` if empty).
+    /// Median of the finite values of `v` (`None` if there are none).
     fn median(v: &[f64]) -> Option<f64> {
         let mut s: Vec<f64> = v.iter().copied().filter(|x| x.is_finite()).collect();
-        if s.is_empty() {
-            return None;
-        }
-        s.sort_by(f64::total_cmp);
-        let n = s.len();
-        Some(if n % 2 == 1 {
-            s[n / 2]
-        } else {
-            0.5 * (s[n / 2 - 1] + s[n / 2])
-        })
+        crate::stats::median(&mut s)
     }
 
     #[test]

@@ -36,6 +36,7 @@ use std::collections::VecDeque;
 use serde::{Deserialize, Serialize};
 
 use crate::model::Timestamp;
+use crate::stats::median;
 
 /// How the offset is estimated; see the module docs.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -299,22 +300,6 @@ impl OffsetSettings {
     }
 }
 
-/// The median of `v` (the mean of the two middle values for an even count), reordering `v`;
-/// `None` when empty. NaNs sort last (`total_cmp`).
-fn median(v: &mut [f64]) -> Option<f64> {
-    let n = v.len();
-    if n == 0 {
-        return None;
-    }
-    v.sort_unstable_by(f64::total_cmp);
-    let hi = *v.get(n / 2)?;
-    if n % 2 == 1 {
-        Some(hi)
-    } else {
-        Some((hi + *v.get(n / 2 - 1)?) / 2.0)
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -481,12 +466,5 @@ mod tests {
         let est = ClockOffsetEstimator::new(bad);
         assert_eq!(est.settings().bin_ns, 1_000);
         assert!(OffsetSettings::default().problems().is_empty());
-    }
-
-    #[test]
-    fn median_of_even_and_odd_counts() {
-        assert_eq!(median(&mut []), None);
-        assert_eq!(median(&mut [3.0, 1.0, 2.0]), Some(2.0));
-        assert_eq!(median(&mut [4.0, 1.0, 3.0, 2.0]), Some(2.5));
     }
 }

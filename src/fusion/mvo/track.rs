@@ -27,19 +27,7 @@ use super::locate::{ArrayEstimates, TagEstimate};
 use super::optimize::{minimise, Descent, JointProblem};
 use super::phase::{phase_differences, PhaseDifference};
 use super::settings::{MvoSettings, Selection};
-
-fn median(mut v: Vec<f64>) -> Option<f64> {
-    if v.is_empty() {
-        return None;
-    }
-    v.sort_by(f64::total_cmp);
-    let n = v.len();
-    Some(if n % 2 == 1 {
-        v[n / 2]
-    } else {
-        0.5 * (v[n / 2 - 1] + v[n / 2])
-    })
-}
+use crate::stats::median;
 
 /// Each antenna's reads, once each, as runs of consecutive reads (an array covers reads
 /// `index .. index + L`).
@@ -88,15 +76,21 @@ pub fn refine_over_track(
         .zip(&estimates.origins_m)
         .map(|(e, o)| e.local_position_m + o)
         .collect();
-    let coord = |k: usize| median(in_first.iter().map(|p| p[k]).collect());
+    let coord = |k: usize| median(&mut in_first.iter().map(|p| p[k]).collect::<Vec<_>>());
     let start = match (coord(0), coord(1), coord(2)) {
         (Some(x), Some(y), Some(z)) => Point3::new(x, y, z),
         _ => return Err(MvoError::NoArrays),
     };
     let gamma0 = match settings.known_scale {
         Some(g) => g,
-        None => median(estimates.estimates.iter().map(|e| e.scale).collect())
-            .ok_or(MvoError::NoArrays)?,
+        None => median(
+            &mut estimates
+                .estimates
+                .iter()
+                .map(|e| e.scale)
+                .collect::<Vec<_>>(),
+        )
+        .ok_or(MvoError::NoArrays)?,
     };
     let runs = runs(arrays);
     solve_track(
@@ -341,6 +335,6 @@ mod tests {
         let lens: Vec<usize> = r.iter().map(Vec::len).collect();
         assert_eq!(lens, [4, 3, 3]);
         assert_eq!(r[1][0].time_us, 6);
-        assert_eq!(median(vec![3.0, 1.0, 2.0, 10.0]), Some(2.5));
+        assert_eq!(median(&mut [3.0, 1.0, 2.0, 10.0]), Some(2.5));
     }
 }

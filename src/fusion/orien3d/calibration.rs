@@ -5,6 +5,7 @@
 use num_complex::Complex64;
 
 use super::model::{wrap_pm_pi, Reading};
+use crate::stats::median;
 use std::f64::consts::PI;
 
 /// One calibration recording: both tags read apart and then side by side (`D` apart), without
@@ -143,38 +144,25 @@ pub struct Orien3dCalibration {
     pub used_for_modulation: usize,
 }
 
-fn median(mut v: Vec<f64>) -> Option<f64> {
-    if v.is_empty() {
-        return None;
-    }
-    v.sort_by(f64::total_cmp);
-    let n = v.len();
-    Some(if n % 2 == 1 {
-        v[n / 2]
-    } else {
-        0.5 * (v[n / 2 - 1] + v[n / 2])
-    })
-}
-
 /// Eq. 5.24 and 5.28 over recordings, medians; `None` when no recording is usable.
 pub fn calibrate(
     recs: &[CouplingRecording],
     c: &CalibrationConstants,
 ) -> Option<Orien3dCalibration> {
-    let phis: Vec<f64> = recs
+    let mut phis: Vec<f64> = recs
         .iter()
         .filter_map(|r| tag_phase_shift_eq_5_24(r, c))
         .collect();
     let used_for_phase = phis.len();
-    let phi = median(phis)?;
-    let rhos: Vec<f64> = recs
+    let phi = median(&mut phis)?;
+    let mut rhos: Vec<f64> = recs
         .iter()
         .filter_map(|r| scaled_modulation_eq_5_28(r, c, phi))
         .collect();
     let used_for_modulation = rhos.len();
     Some(Orien3dCalibration {
         tag_phase_shift_rad: phi,
-        scaled_modulation: median(rhos)?,
+        scaled_modulation: median(&mut rhos)?,
         used_for_phase,
         used_for_modulation,
     })

@@ -344,17 +344,12 @@ pub fn pair_distances(
         .then(|| (d0a, d0b, 1.0 / (rho - 1.0).abs()))
 }
 
+/// [`crate::stats::median`], `None` when any value is non-finite.
 fn median(v: &mut [f64]) -> Option<f64> {
-    if v.is_empty() || v.iter().any(|x| !x.is_finite()) {
+    if v.iter().any(|x| !x.is_finite()) {
         return None;
     }
-    v.sort_by(f64::total_cmp);
-    let n = v.len();
-    Some(if n % 2 == 1 {
-        v[n / 2]
-    } else {
-        0.5 * (v[n / 2 - 1] + v[n / 2])
-    })
+    crate::stats::median(v)
 }
 
 /// Mean cleaned phase and mean amplitude (as dBm) of a group of reads.
