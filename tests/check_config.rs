@@ -174,10 +174,11 @@ fn with_task(task: &str) -> (tempfile::TempDir, PathBuf) {
     (dir, path)
 }
 
-/// A task kind this build cannot run live: `check-config` refuses it as `run` does, both exit
-/// 78 (a unit's `ExecStartPre` must not pass what `Restart=on-failure` would then loop on).
-/// An `mvo` task live runs visual odometry, which needs the antennas' offsets from the camera:
-/// given the conveyor's antenna file (belt frame), it is refused.
+/// A task `run` would refuse: `check-config` refuses it as `run` does, both exit 78 (a unit's
+/// `ExecStartPre` must not pass what `Restart=on-failure` would then loop on). An `mvo` task
+/// live runs visual odometry, which needs the antennas' offsets from the camera: given the
+/// conveyor's antenna file (belt frame), it is refused; an `orien3d` task without its pattern
+/// file is too.
 #[test]
 fn a_task_kind_run_refuses_fails_check_config_and_run_with_78() {
     for kind in ["mvo", "orien3d"] {
@@ -187,7 +188,7 @@ fn a_task_kind_run_refuses_fails_check_config_and_run_with_78() {
         };
         let expected = match kind {
             "mvo" => "visual odometry needs the antennas' offsets from the camera".to_owned(),
-            _ => format!("`{kind}` task is not implemented"),
+            _ => "calibration.patterns".to_owned(),
         };
         let (_dir, path) = with_task(task);
         let out = check(&[path.as_os_str()]);

@@ -205,3 +205,164 @@ fn train_orien3d_writes_weights_that_load_and_infer() {
     );
     assert!(!dir.path().join("y.weights").exists());
 }
+
+/// Eq. 5.4's convention from what the R420 reports: in a PR-ASK mode (mode 2, the scene's
+/// Dense Reader M4) the report is the sign-reversed channel phase plus an unknown π, so
+/// `model_phase_eq_5_4` gives `−arg H mod π`, chapter 5's `∠h mod π`; in Max Throughput the
+/// report is `arg H` and the same function gives the same answer. Checked through the
+/// simulator's reader model (noise, π flips, quantisation), not against its own formula.
+#[test]
+fn the_reported_phase_in_the_models_convention_is_the_sign_reversed_channel_mod_pi() {
+    use rand::{Rng, SeedableRng};
+    use tagsight::fusion::orien3d::fingerprint::{model_phase_eq_5_4, phase_distance_mod_pi};
+    use tagsight::sim::channel::{report_with_model, ReadTruth, ReaderMode, ReportModel};
+    let mut rng = rand::rngs::StdRng::seed_from_u64(5);
+    let model = ReportModel::r420_notes();
+    for (mode, pr_ask) in [
+        (ReaderMode::DenseReaderM4, true),
+        (ReaderMode::MaxThroughput, false),
+    ] {
+        let mut worst = 0.0f64;
+        for _ in 0..500 {
+            let arg_h: f64 = rng.gen_range(-10.0..10.0);
+            let truth = ReadTruth {
+                phase_rad: arg_h,
+                rssi_dbm: -40.0,
+                radial_velocity_mps: 0.0,
+                f_hz: 920.625e6,
+            };
+            let r = report_with_model(&truth, mode, &model, &mut rng).unwrap();
+            let reported = f64::from(r.phase_raw) * std::f64::consts::TAU / 4096.0;
+            let p = model_phase_eq_5_4(reported, pr_ask);
+            worst = worst.max(phase_distance_mod_pi(p, -arg_h));
+        }
+        // Phase noise at −40 dBm (about 0.1 rad, R420 notes) and 2π/1024 steps.
+        assert!(worst < 0.6, "{mode:?}: worst {worst} rad");
+    }
+}
+
+fn simulate_orien3d(dir: &Path, seconds: &str) {
+    let out = Command::new(BIN)
+        .args(["simulate", "orien3d", "--duration", seconds, "--out"])
+        .arg(dir)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+/// `tagsight eval` of an orien3d session through the binary: the task publishes orientations,
+/// the report has the keys, finite values, both plots.
+#[test]
+fn eval_of_an_orien3d_session_scores_the_published_orientations() {
+    let dir = tempfile::tempdir().unwrap();
+    let session = dir.path().join("s");
+    simulate_orien3d(&session, "3");
+    let out_dir = dir.path().join("eval");
+    let out = Command::new(BIN)
+        .arg("eval")
+        .arg(&session)
+        .arg("--config")
+        .arg(repo("config/orien3d.toml"))
+        .arg("--out")
+        .arg(&out_dir)
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    let line: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(line["task"], "orien3d", "{line}");
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out_dir.join("report.json")).unwrap())
+            .unwrap();
+    let samples = report["samples"].as_u64().unwrap();
+    assert!(samples > 50, "{samples} orientations scored in 3 s");
+    for key in ["median_azimuth_deg", "median_elevation_deg"] {
+        let v = report[key].as_f64().unwrap_or(f64::NAN);
+        assert!(v.is_finite() && (0.0..=180.0).contains(&v), "{key}: {v}");
+    }
+    assert_eq!(
+        report["run"]["counters"]["estimates"].as_u64(),
+        Some(samples)
+    );
+    for png in ["orientation.png", "orientation_error_cdf.png"] {
+        assert!(out_dir.join(png).is_file(), "{png}");
+    }
+    // A conveyor session holds no two-tag array: refused, saying why.
+    let conveyor = dir.path().join("c");
+    let out = Command::new(BIN)
+        .args(["simulate", "conveyor", "--duration", "1", "--out"])
+        .arg(&conveyor)
+        .output()
+        .unwrap();
+    assert!(out.status.success());
+    let out = Command::new(BIN)
+        .arg("eval")
+        .arg(&conveyor)
+        .arg("--config")
+        .arg(repo("config/orien3d.toml"))
+        .arg("--out")
+        .arg(dir.path().join("e2"))
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "{stderr}");
+    assert!(
+        stderr.contains("none of the task's two-tag arrays"),
+        "{stderr}"
+    );
+}
+
+/// The orien3d task refuses to start on a missing or mismatched pattern file, in
+/// `check-config` as in `run`: exit 78 naming the key and the file.
+#[test]
+fn an_orien3d_task_without_a_fitting_pattern_file_exits_78() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg_text = std::fs::read_to_string(repo("config/orien3d.toml")).unwrap();
+    let orien = dir.path().join("orien3d");
+    std::fs::create_dir_all(&orien).unwrap();
+    std::fs::copy(repo(PATTERNS), orien.join("e51_pair_4cm.patterns.json")).unwrap();
+    let path = dir.path().join("orien3d.toml");
+    let check = |text: &str| {
+        std::fs::write(&path, text).unwrap();
+        Command::new(BIN)
+            .arg("check-config")
+            .arg(&path)
+            .output()
+            .unwrap()
+    };
+    let ok = check(&cfg_text);
+    assert_eq!(
+        ok.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&ok.stderr)
+    );
+    let cases = [
+        (
+            cfg_text.replace(
+                "patterns = \"orien3d/e51_pair_4cm.patterns.json\"",
+                "# no patterns",
+            ),
+            "patterns",
+        ),
+        (
+            cfg_text.replace("# tag_spacing_m = 0.04", "tag_spacing_m = 0.05 #"),
+            "tag spacing 0.04 m, the task's params.tag_spacing_m is 0.05 m",
+        ),
+        (
+            cfg_text.replace("e51_pair_4cm.patterns.json", "missing.patterns.json"),
+            "missing.patterns.json",
+        ),
+    ];
+    for (text, expected) in cases {
+        assert_ne!(text, cfg_text);
+        let out = check(&text);
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(78), "{expected}: {stderr}");
+        assert!(stderr.contains(expected), "{expected}: {stderr}");
+    }
+}

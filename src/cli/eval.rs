@@ -17,6 +17,11 @@
 //! `config/cart.toml`) is scored instead by RF-MVO's measures ([`crate::eval::mvo`]): each
 //! tag's final position against the truth, `report.json` with `mean_error_m`,
 //! `median_error_m`, `per_axis_error_m`, `scale_error`, `latency_ms_per_array` and `tags`.
+//! An `orien3d` task (`--task`, or a configuration with only orien3d tasks, such as
+//! `config/orien3d.toml`) by RF-Orien3D's ([`crate::eval::orien3d`]): every published
+//! orientation against the truth, `report.json` with `median_azimuth_deg`,
+//! `median_elevation_deg`, `samples`, and the plots `orientation.png` (estimated and true
+//! azimuth and elevation over time) and `orientation_error_cdf.png`.
 
 use std::io::Write;
 use std::path::PathBuf;
@@ -102,6 +107,9 @@ pub fn run(args: &EvalArgs) -> Result<(), CliError> {
     let mut cfg = Config::load(&args.config)?;
     if is_mvo_eval(&cfg, args.task.as_deref()) {
         return run_mvo(args, cfg);
+    }
+    if is_orien3d_eval(&cfg, args.task.as_deref()) {
+        return run_orien3d(args, cfg);
     }
     let index = pick_task(&cfg, args.task.as_deref())
         .map_err(|why| CliError::Eval(format!("{}: {why}", args.config.display())))?;
@@ -232,6 +240,109 @@ fn is_mvo_eval(cfg: &Config, name: Option<&str>) -> bool {
                 && cfg.tasks.iter().any(|t| t.kind() == TaskKind::Mvo)
         }
     }
+}
+
+/// Whether `eval` scores an `orien3d` task: `--task` names one, or the configuration has
+/// neither a focus nor an mvo task and has an orien3d task.
+fn is_orien3d_eval(cfg: &Config, name: Option<&str>) -> bool {
+    match name {
+        Some(n) => cfg
+            .tasks
+            .iter()
+            .any(|t| t.name == n && t.kind() == TaskKind::Orien3d),
+        None => {
+            !cfg.tasks
+                .iter()
+                .any(|t| matches!(t.kind(), TaskKind::Focus | TaskKind::Mvo))
+                && cfg.tasks.iter().any(|t| t.kind() == TaskKind::Orien3d)
+        }
+    }
+}
+
+/// `eval` of an `orien3d` task (RF-Orien3D, thesis Sec. 5.7.2): the task alone over the
+/// session by lossless replay, every published orientation against the truth
+/// ([`crate::eval::orien3d::evaluate_orientations`]); DIR/report.json, DIR/orientation.png,
+/// DIR/orientation_error_cdf.png, one JSON line on stdout. A session whose truth has none of
+/// the task's arrays is refused.
+fn run_orien3d(args: &EvalArgs, mut cfg: Config) -> Result<(), CliError> {
+    let index = cfg
+        .tasks
+        .iter()
+        .position(|t| {
+            t.kind() == TaskKind::Orien3d && args.task.as_deref().is_none_or(|n| t.name == n)
+        })
+        .ok_or_else(|| CliError::Eval("internal: no orien3d task".into()))?;
+    let task = cfg.tasks.swap_remove(index);
+    let TaskSpec::Orien3d { params, .. } = &task.spec else {
+        return Err(CliError::Eval("internal: not an orien3d task".into()));
+    };
+    let truth = read_truth(&args.session).map_err(|e| CliError::Eval(e.to_string()))?;
+    let known = |e: &crate::model::Epc| {
+        let h = e.to_hex();
+        truth
+            .arrays
+            .iter()
+            .any(|a| a.epcs.iter().any(|t| t.eq_ignore_ascii_case(&h)))
+    };
+    if !params.arrays.iter().any(|[a, b]| known(a) && known(b)) {
+        return Err(CliError::Eval(format!(
+            "{}: the session's truth has none of the task's two-tag arrays ({} in the truth):              not an orien3d session for this configuration",
+            args.session.display(),
+            truth.arrays.len()
+        )));
+    }
+    cfg.tasks = vec![task.clone()];
+    tracing::info!(session = %args.session.display(), task = %task.name, "replaying the session through the orien3d task");
+    let collected = replay_results(&args.session, &cfg)
+        .map_err(|e| CliError::Eval(format!("replaying {}: {e}", args.session.display())))?;
+    let orientations: Vec<crate::results::Orientation> = collected
+        .results
+        .iter()
+        .filter_map(|r| match r {
+            crate::results::TaskResult::Orientation(o) if o.task == task.id => Some(*o),
+            _ => None,
+        })
+        .collect();
+    let mut report = crate::eval::orien3d::evaluate_orientations(&truth, &orientations);
+    let counters = collected
+        .orien3d
+        .iter()
+        .find(|(id, _)| *id == task.id)
+        .map(|(_, c)| c.clone());
+    report.config = serde_json::json!({
+        "file": args.config.display().to_string(),
+        "task": task.to_file(),
+    });
+    report.run = serde_json::json!({
+        "session": args.session.display().to_string(),
+        "reads_fed": collected.fed.reads,
+        "late_reads": collected.late_reads,
+        "counters": counters,
+        "ms_per_estimate": counters.as_ref().filter(|c| c.estimates > 0)
+            .map(|c| c.estimate_ns as f64 / 1e6 / c.estimates as f64),
+    });
+    std::fs::create_dir_all(&args.out).map_err(CliError::Output)?;
+    let path = args.out.join("report.json");
+    let text = serde_json::to_string_pretty(&report)
+        .map_err(|e| CliError::Eval(format!("report: {e}")))?;
+    std::fs::write(&path, text + "\n").map_err(CliError::Output)?;
+    let plots = crate::eval::plot::orientation_pngs(&args.out, &report.errors);
+    if let Err(e) = &plots {
+        tracing::warn!(error = %e, "no orientation plots");
+    }
+    let line = serde_json::json!({
+        "task": task.name,
+        "estimator": counters.as_ref().map(|c| c.estimator),
+        "median_azimuth_deg": report.median_azimuth_deg,
+        "median_elevation_deg": report.median_elevation_deg,
+        "samples": report.samples,
+        "estimates_per_s": report.estimates_per_s,
+        "skipped": counters.as_ref().map(|c| c.skipped()),
+        "report": path.display().to_string(),
+    });
+    let mut stdout = std::io::stdout().lock();
+    writeln!(stdout, "{line}").map_err(CliError::Output)?;
+    Ok(())
 }
 
 /// `eval` of an `mvo` task (RF-MVO, thesis Sec. 4.7): the task over the session by replay

@@ -94,12 +94,20 @@ impl TaskKind {
                     "hardware phase offset per antenna port and frequency (Sec. 3.3)",
                 ),
             ],
-            TaskKind::Orien3d => &[(
-                "orientation_model",
-                false,
-                "the fine-tuned orientation CNN (Sec. 5.3.2); absent: the multipath-free \
-                 orientation spectrum (Sec. 5.3.1)",
-            )],
+            TaskKind::Orien3d => &[
+                (
+                    "patterns",
+                    true,
+                    "the tag pair's radiation patterns and mutual terms (Sec. 5.4; \
+                     tagsight pattern pair)",
+                ),
+                (
+                    "orientation_model",
+                    false,
+                    "the fine-tuned orientation CNN (Sec. 5.3.2); absent: the multipath-free \
+                     orientation spectrum (Sec. 5.3.1)",
+                ),
+            ],
         }
     }
 }
@@ -152,6 +160,9 @@ pub struct CalibrationFile {
     /// `orientation_model`: the orientation CNN (orien3d: optional).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub orientation_model: Option<PathBuf>,
+    /// `patterns`: a tag pair's radiation patterns (orien3d: required).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub patterns: Option<PathBuf>,
 }
 
 impl CalibrationFile {
@@ -160,13 +171,14 @@ impl CalibrationFile {
         self.entries().iter().all(|(_, p)| p.is_none())
     }
 
-    fn entries(&self) -> [(&'static str, Option<&PathBuf>); 5] {
+    fn entries(&self) -> [(&'static str, Option<&PathBuf>); 6] {
         [
             ("camera", self.camera.as_ref()),
             ("belt_plane", self.belt_plane.as_ref()),
             ("antennas", self.antennas.as_ref()),
             ("phase_offsets", self.phase_offsets.as_ref()),
             ("orientation_model", self.orientation_model.as_ref()),
+            ("patterns", self.patterns.as_ref()),
         ]
     }
 }
@@ -554,6 +566,9 @@ pub struct MvoCalibration {
 /// An `orien3d` task's calibration files (resolved paths).
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct Orien3dCalibration {
+    /// The tag pair's radiation patterns (`tagsight pattern pair`); always given once
+    /// validated.
+    pub patterns: Option<PathBuf>,
     /// The fine-tuned CNN, if any.
     pub orientation_model: Option<PathBuf>,
 }
@@ -635,6 +650,7 @@ impl Task {
                     antennas: Some(c.antennas.clone()),
                     phase_offsets: Some(c.phase_offsets.clone()),
                     orientation_model: None,
+                    patterns: None,
                 },
                 table(toml::Value::try_from(params)),
             ),
@@ -656,6 +672,7 @@ impl Task {
             } => (
                 CalibrationFile {
                     orientation_model: c.orientation_model.clone(),
+                    patterns: c.patterns.clone(),
                     ..CalibrationFile::default()
                 },
                 table(toml::Value::try_from(Orien3dParamsFile {
@@ -987,6 +1004,7 @@ fn validate_spec(
                 params: validate_orien3d(&p, &pkey, epcs, key, c),
                 calibration: Orien3dCalibration {
                     orientation_model: file("orientation_model"),
+                    patterns: file("patterns"),
                 },
             }
         }

@@ -12,7 +12,13 @@ use super::*;
 fn calibrated_dir() -> tempfile::TempDir {
     let d = tempfile::tempdir().unwrap();
     std::fs::create_dir(d.path().join("cal")).unwrap();
-    for f in ["camera.yaml", "belt.yaml", "antennas.toml", "phase.toml"] {
+    for f in [
+        "camera.yaml",
+        "belt.yaml",
+        "antennas.toml",
+        "phase.toml",
+        "pair.patterns.json",
+    ] {
         std::fs::write(d.path().join("cal").join(f), "# test\n").unwrap();
     }
     d
@@ -148,7 +154,7 @@ fn focus_params_default_to_the_thesis_values() {
 #[test]
 fn mvo_and_orien3d_params_default_to_the_thesis_values() {
     let text = format!(
-        "{READER}[camera]\n[[tasks]]\nkind = \"mvo\"\n[tasks.calibration]\ncamera = \"cal/camera.yaml\"\nantennas = \"cal/antennas.toml\"\n\n[[tasks]]\nkind = \"orien3d\"\nparams = {{ arrays = [[\"E2801170000000000000000C\", \"E2801170000000000000000D\"]] }}\n"
+        "{READER}[camera]\n[[tasks]]\nkind = \"mvo\"\n[tasks.calibration]\ncamera = \"cal/camera.yaml\"\nantennas = \"cal/antennas.toml\"\n\n[[tasks]]\nkind = \"orien3d\"\ncalibration = {{ patterns = \"cal/pair.patterns.json\" }}\nparams = {{ arrays = [[\"E2801170000000000000000C\", \"E2801170000000000000000D\"]] }}\n"
     );
     let c = parse(&text).unwrap();
     let TaskSpec::Mvo { params: m, .. } = &c.tasks[0].spec else {
@@ -174,6 +180,10 @@ fn mvo_and_orien3d_params_default_to_the_thesis_values() {
     assert_eq!(o.arrays.len(), 1);
     assert_eq!(o.arrays[0][0].to_hex(), "e2801170000000000000000c");
     assert_eq!(calibration.orientation_model, None);
+    assert!(calibration
+        .patterns
+        .as_ref()
+        .is_some_and(|p| p.ends_with("cal/pair.patterns.json")));
 }
 
 #[test]
@@ -879,7 +889,7 @@ fn a_config_with_every_key_round_trips() {
          [camera]\npixel_format = \"yuyv\"\n[logging]\nformat = \"json\"\n\
          [[tasks]]\nkind = \"reads\"\nepcs = [\"ab\"]\n\
          [[tasks]]\nkind = \"mvo\"\nantennas = [3]\ncalibration = {{ camera = \"cal/camera.yaml\", antennas = \"cal/antennas.toml\", phase_offsets = \"cal/phase.toml\" }}\nparams = {{ scale_min = 0.2, scale_max = 1.5 }}\n\
-         [[tasks]]\nkind = \"orien3d\"\ncalibration = {{ orientation_model = \"cal/cnn.onnx\" }}\nparams = {{ arrays = [[\"0a0b\", \"0a0c\"]] }}\n\
+         [[tasks]]\nkind = \"orien3d\"\ncalibration = {{ orientation_model = \"cal/cnn.onnx\", patterns = \"cal/pair.patterns.json\" }}\nparams = {{ arrays = [[\"0a0b\", \"0a0c\"]] }}\n\
          [[tasks]]\nkind = \"focus\"\nname = \"f\"\nantennas = [1, 3]\n{FOCUS_CAL}"
     );
     let c = parse_in(d.path(), &text).unwrap();
@@ -924,7 +934,7 @@ fn the_shipped_gantry_file_documents_every_key() {
         "[reader]\naddress = \"x\"\nantennas = [1, 2]\npower_dbm = 31.0\nantenna_power_dbm = {{ 2 = 20.0 }}\nexpected_region = \"etsi\"\nhop_table_id = 2\n[camera]\n\
          [[tasks]]\nkind = \"reads\"\nepcs = [\"ab\"]\n\
          [[tasks]]\nkind = \"mvo\"\ncalibration = {{ camera = \"cal/camera.yaml\", antennas = \"cal/antennas.toml\", phase_offsets = \"cal/phase.toml\" }}\nparams = {{ scale_min = 0.2, scale_max = 1.5 }}\n\
-         [[tasks]]\nkind = \"orien3d\"\ncalibration = {{ orientation_model = \"cal/cnn.onnx\" }}\nparams = {{ arrays = [[\"0a0b\", \"0a0c\"]] }}\n\
+         [[tasks]]\nkind = \"orien3d\"\ncalibration = {{ orientation_model = \"cal/cnn.onnx\", patterns = \"cal/pair.patterns.json\" }}\nparams = {{ arrays = [[\"0a0b\", \"0a0c\"]] }}\n\
          [[tasks]]\nkind = \"focus\"\n{FOCUS_CAL}"
     );
     let c = parse_in(d.path(), &text).unwrap();

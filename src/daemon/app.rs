@@ -10,24 +10,12 @@ use crate::sync::{EpcFilter, Subscription, SyncMode, SyncSettings};
 use super::focus::{FocusSetupFiles, FocusTask, SharedFocusCounters};
 use super::graph::TaskSpec;
 use super::mvo::{MvoTask, SharedMvoCounters};
+use super::orien3d::{Orien3dSetup, Orien3dTask, SharedOrien3dCounters};
 use super::task::{ReadsTask, ResultSink, Task};
 
 /// Why the graph cannot be built from a configuration.
 #[derive(Debug, thiserror::Error)]
 pub enum AppError {
-    /// A task kind this build cannot run yet.
-    #[error(
-        "tasks[{index}] ({name}): the `{kind}` task is not implemented in this version of \
-         tagsight; `reads`, `focus` and `mvo` run today"
-    )]
-    NotImplemented {
-        /// Its place in the list.
-        index: usize,
-        /// Its name.
-        name: String,
-        /// Its kind.
-        kind: &'static str,
-    },
     /// An mvo task's calibration, parameters or pose source are unusable.
     #[error("tasks[{index}] ({name}): {source}")]
     Mvo {
@@ -37,6 +25,16 @@ pub enum AppError {
         name: String,
         /// Why.
         source: Box<super::mvo::MvoTaskError>,
+    },
+    /// An orien3d task's pattern file, weights or parameters are unusable.
+    #[error("tasks[{index}] ({name}): {source}")]
+    Orien3d {
+        /// Its place in the list.
+        index: usize,
+        /// Its name.
+        name: String,
+        /// Why.
+        source: Box<super::orien3d::Orien3dTaskError>,
     },
     /// A focus task's calibration or parameters are unusable.
     #[error("tasks[{index}] ({name}): {source}")]
@@ -100,9 +98,8 @@ pub fn subscription_with_frames(
         // RF-MVO takes every read (Sec. 4.3.1: an array is L consecutive reads), and with
         // visual odometry every frame too.
         TaskKindSpec::Mvo { .. } => SyncMode::EveryRead,
-        TaskKindSpec::Orien3d { .. } => SyncMode::PerFrame {
-            same_channel: false,
-        },
+        // RF-Orien3D takes every read: a fingerprint is a window of both tags' reads.
+        TaskKindSpec::Orien3d { .. } => SyncMode::EveryRead,
     };
     let mode = if vo_frames && mode == SyncMode::EveryRead {
         SyncMode::ReadsAndFrames
@@ -136,6 +133,8 @@ pub struct Tasks {
     pub focus: Vec<(TaskId, SharedFocusCounters)>,
     /// Each mvo task's id and counters (updated after every sample).
     pub mvo: Vec<(TaskId, SharedMvoCounters)>,
+    /// Each orien3d task's id and counters (updated after every sample).
+    pub orien3d: Vec<(TaskId, SharedOrien3dCounters)>,
     /// Calibration files marked `example = true` that some task runs on.
     pub example_files: Vec<std::path::PathBuf>,
 }
@@ -146,7 +145,7 @@ pub struct Tasks {
 ///
 /// # Errors
 /// [`AppError::Focus`] for a focus task whose files or parameters are unusable,
-/// [`AppError::NotImplemented`] for a fusion task kind this build does not have yet,
+/// [`AppError::Mvo`] / [`AppError::Orien3d`] for an mvo or orien3d task that cannot be built,
 /// [`AppError::Epcs`] for an EPC filter the synchroniser refuses.
 pub fn build_tasks(
     cfg: &Config,
@@ -170,6 +169,7 @@ pub fn build_tasks_for_session(
     let mut specs = Vec::new();
     let mut focus = Vec::new();
     let mut mvo = Vec::new();
+    let mut orien3d = Vec::new();
     let mut example_files = Vec::new();
     for (index, t) in cfg.tasks.iter().enumerate() {
         let id = t.id;
@@ -223,10 +223,21 @@ pub fn build_tasks_for_session(
                 })
             }
             TaskKindSpec::Orien3d { .. } => {
-                return Err(AppError::NotImplemented {
+                let err = |source| AppError::Orien3d {
                     index,
                     name: t.name.clone(),
-                    kind: t.kind().name(),
+                    source: Box::new(source),
+                };
+                let setup = Orien3dSetup::load(t, cfg.reader.mode).map_err(err)?;
+                let shared = SharedOrien3dCounters::default();
+                // Built once here so that bad weights stop the start.
+                Orien3dTask::new(id, t.clone(), setup.clone(), shared.clone()).map_err(err)?;
+                orien3d.push((id, shared.clone()));
+                let task = t.clone();
+                Box::new(move || {
+                    Orien3dTask::new(id, task.clone(), setup.clone(), shared.clone())
+                        .map(|f| Box::new(f) as Box<dyn Task>)
+                        .map_err(|e| e.to_string())
                 })
             }
         };
@@ -244,6 +255,7 @@ pub fn build_tasks_for_session(
         specs,
         focus,
         mvo,
+        orien3d,
         example_files,
     })
 }

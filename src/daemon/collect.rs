@@ -42,6 +42,8 @@ pub struct Collected {
     pub focus: Vec<(TaskId, FocusTaskCounters)>,
     /// Each mvo task's counters at the end.
     pub mvo: Vec<(TaskId, super::mvo::MvoTaskCounters)>,
+    /// Each orien3d task's counters at the end.
+    pub orien3d: Vec<(TaskId, super::orien3d::Orien3dTaskCounters)>,
     /// Reads the synchroniser counted late (none are expected in a lossless replay).
     pub late_reads: u64,
 }
@@ -103,8 +105,14 @@ pub fn replay_results(dir: &Path, cfg: &Config) -> Result<Collected, CollectErro
         .iter()
         .map(|(id, c)| (*id, c.lock().unwrap_or_else(|p| p.into_inner()).clone()))
         .collect();
+    let orien3d = tasks
+        .orien3d
+        .iter()
+        .map(|(id, c)| (*id, c.lock().unwrap_or_else(|p| p.into_inner()).clone()))
+        .collect();
     Ok(Collected {
         results,
+        orien3d,
         fed,
         focus,
         mvo,

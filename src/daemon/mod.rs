@@ -17,6 +17,7 @@ pub mod graph;
 pub mod inbox;
 pub mod mvo;
 pub mod notify;
+pub mod orien3d;
 pub mod source;
 pub mod status;
 pub mod task;

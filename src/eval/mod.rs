@@ -21,6 +21,7 @@ pub mod files;
 pub mod fit;
 pub mod localization;
 pub mod mvo;
+pub mod orien3d;
 pub mod plot;
 pub mod roc;
 pub mod segments;

@@ -475,6 +475,132 @@ pub fn loss_curve_png(
     root.present().map_err(|x| e(s(&x)))
 }
 
+/// Writes RF-Orien3D's two plots into `dir`: `orientation.png`, the estimated (dots) and true
+/// (line) azimuth and elevation against time, one panel each, and
+/// `orientation_error_cdf.png`, the CDFs of the azimuth and elevation errors (like the
+/// thesis' Fig. 5.8).
+///
+/// # Errors
+/// [`PlotError`]: no font, or drawing/writing failed.
+pub fn orientation_pngs(
+    dir: &Path,
+    errors: &[super::orien3d::OrientationError],
+) -> Result<(), PlotError> {
+    ensure_font()?;
+    let s = |x: &dyn std::fmt::Display| x.to_string();
+    let path = dir.join("orientation.png");
+    let e = draw_err(&path);
+    let t0 = errors.iter().map(|x| x.utc_ns).min().unwrap_or(0);
+    let secs = |t: i64| (t - t0) as f64 / 1e9;
+    let t_max = errors.iter().map(|x| secs(x.utc_ns)).fold(1.0, f64::max);
+    let root = BitMapBackend::new(&path, (1000, 700)).into_drawing_area();
+    root.fill(&WHITE).map_err(|x| e(s(&x)))?;
+    let panels = root.split_evenly((2, 1));
+    type Pick = fn(&super::orien3d::OrientationError) -> (f64, f64);
+    let rows: [(&str, f64, Pick); 2] = [
+        ("azimuth, deg", 180.0, |x| {
+            (x.azimuth_deg, x.true_azimuth_deg)
+        }),
+        ("elevation, deg", 90.0, |x| {
+            (x.elevation_deg, x.true_elevation_deg)
+        }),
+    ];
+    for (area, (desc, y_max, pick)) in panels.iter().zip(rows) {
+        let mut chart = ChartBuilder::on(area)
+            .margin(12)
+            .x_label_area_size(40)
+            .y_label_area_size(60)
+            .build_cartesian_2d(0f64..t_max, 0f64..y_max)
+            .map_err(|x| e(s(&x)))?;
+        chart
+            .configure_mesh()
+            .x_desc("time, s")
+            .y_desc(desc)
+            .label_style((FAMILY, 15))
+            .axis_desc_style((FAMILY, 16))
+            .light_line_style(RGBColor(238, 238, 238))
+            .draw()
+            .map_err(|x| e(s(&x)))?;
+        let est = colour(0);
+        chart
+            .draw_series(
+                errors
+                    .iter()
+                    .map(|x| Circle::new((secs(x.utc_ns), pick(x).0), 2, est.mix(0.5).filled())),
+            )
+            .map_err(|x| e(s(&x)))?
+            .label("estimated")
+            .legend(move |(x, y)| Circle::new((x + 12, y), 3, est.filled()));
+        let truth = BLACK;
+        chart
+            .draw_series(LineSeries::new(
+                errors.iter().map(|x| (secs(x.utc_ns), pick(x).1)),
+                truth.stroke_width(2),
+            ))
+            .map_err(|x| e(s(&x)))?
+            .label("true")
+            .legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 24, y)], truth.stroke_width(2))
+            });
+        chart
+            .configure_series_labels()
+            .position(SeriesLabelPosition::UpperRight)
+            .label_font((FAMILY, 15))
+            .background_style(WHITE.mix(0.85))
+            .border_style(BLACK)
+            .draw()
+            .map_err(|x| e(s(&x)))?;
+    }
+    root.present().map_err(|x| e(s(&x)))?;
+
+    let path = dir.join("orientation_error_cdf.png");
+    let e = draw_err(&path);
+    let az: Vec<f64> = errors.iter().map(|x| x.azimuth_error_deg).collect();
+    let el: Vec<f64> = errors.iter().map(|x| x.elevation_error_deg).collect();
+    let x_max = az
+        .iter()
+        .chain(&el)
+        .copied()
+        .fold(10.0, f64::max)
+        .min(180.0);
+    let root = BitMapBackend::new(&path, SIZE).into_drawing_area();
+    root.fill(&WHITE).map_err(|x| e(s(&x)))?;
+    let mut chart = ChartBuilder::on(&root)
+        .caption("RF-Orien3D orientation error (CDF)", (FAMILY, 24))
+        .margin(20)
+        .x_label_area_size(50)
+        .y_label_area_size(60)
+        .build_cartesian_2d(0f64..x_max, 0f64..1.02f64)
+        .map_err(|x| e(s(&x)))?;
+    chart
+        .configure_mesh()
+        .x_desc("error, degrees")
+        .y_desc("CDF")
+        .label_style((FAMILY, 16))
+        .axis_desc_style((FAMILY, 18))
+        .light_line_style(RGBColor(238, 238, 238))
+        .draw()
+        .map_err(|x| e(s(&x)))?;
+    for (i, (name, v)) in [("azimuth", &az), ("elevation", &el)].iter().enumerate() {
+        let c = colour(i);
+        let steps = cdf(v);
+        chart
+            .draw_series(LineSeries::new(step_path(&steps), c.stroke_width(2)))
+            .map_err(|x| e(s(&x)))?
+            .label(format!("{name} ({} samples)", v.len()))
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 24, y)], c.stroke_width(2)));
+    }
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::LowerRight)
+        .label_font((FAMILY, 16))
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .draw()
+        .map_err(|x| e(s(&x)))?;
+    root.present().map_err(|x| e(s(&x)))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -10,11 +10,15 @@
 //!   (Eq. 5.25–5.28) from non-coupling and coupling recordings.
 //! - [`cnn`]: the network of Sec. 5.3.2 / 5.7.2 (burn, CPU), inference and its weights file.
 //! - [`train`]: simulated fingerprints from the model, pre-training and fine-tuning.
+//! - [`fingerprint`]: the reader's reports to Eq. 5.4's convention, a window's reads combined.
+//! - [`estimate`]: one fingerprint to one orientation (the CNN, else Eq. 5.11).
 //!
 //! Plain functions over plain data; uses [`crate::antenna`]'s types, never [`crate::sim`].
 
 pub mod calibration;
 pub mod cnn;
+pub mod estimate;
+pub mod fingerprint;
 pub mod model;
 pub mod multipath;
 pub mod spectrum;
