@@ -9,6 +9,8 @@
 //!   the belt plane from one image of a checkerboard lying on it
 //!   ([`crate::vision::calibrate::calibrate_belt`]).
 //!
+//! - `calibrate orien3d --apart DIR --together DIR --config FILE --out FILE`: φ_T and ε²ρ_T^Δ
+//!   of a tag pair ([`super::calibrate_orien3d`], thesis Sec. 5.5).
 //! - `calibrate all --out DIR [--seed N]`: every example file from simulated calibration
 //!   sessions ([`super::calibrate_all`]).
 //!
@@ -54,6 +56,9 @@ pub enum CalibrateTarget {
     /// The hardware phase offset per antenna and channel (thesis Eq. 3.34-3.35) from
     /// calibration sessions.
     PhaseOffsets(super::calibrate_rf::PhaseOffsetsArgs),
+    /// The tag phase shift and scaled modulation factor of an orien3d task's tag pair (thesis
+    /// Eq. 5.15-5.28) from recordings with the tags apart and side by side.
+    Orien3d(super::calibrate_orien3d::Orien3dCalibrateArgs),
     /// Every example calibration file, from simulated calibration sessions of the conveyor
     /// scene with an installer's errors; prints each calibration's error against the truth.
     All(super::calibrate_all::AllArgs),
@@ -145,6 +150,7 @@ pub fn run(args: &CalibrateArgs) -> Result<(), CliError> {
         CalibrateTarget::Antennas(a) => super::calibrate_rf::antennas(a)?,
         CalibrateTarget::PhaseOffsets(a) => super::calibrate_rf::phase_offsets(a)?,
         CalibrateTarget::All(a) => super::calibrate_all::run(a)?,
+        CalibrateTarget::Orien3d(a) => super::calibrate_orien3d::run(a)?,
     };
     println!("{summary}");
     Ok(())

@@ -23,6 +23,7 @@
 
 pub mod calibrate;
 pub mod calibrate_all;
+pub mod calibrate_orien3d;
 pub mod calibrate_rf;
 pub mod check_config;
 pub mod decode;
@@ -175,6 +176,10 @@ pub enum CliError {
         /// `--count`.
         wanted: u64,
     },
+    /// `tagsight calibrate orien3d` found no usable recording (the message names the
+    /// sessions).
+    #[error("calibrate orien3d: {0}")]
+    Orien3dCalibrate(String),
     /// `tagsight eval` could not evaluate (the message names the task, session or file).
     #[error("eval: {0}")]
     Eval(String),

@@ -549,7 +549,7 @@ const SCHEMA_HINTS: &[(&str, &str)] = &[
     ("epcs", "a list of hex EPC prefixes, e.g. [\"E280\"]"),
     (
         "calibration",
-        "a table of paths: camera, belt_plane, antennas, phase_offsets, orientation_model, patterns",
+        "a table of paths: camera, belt_plane, antennas, phase_offsets, orientation_model, patterns, coupling",
     ),
     ("params", "a table of the task kind's parameters"),
 ];

@@ -107,6 +107,12 @@ impl TaskKind {
                     "the fine-tuned orientation CNN (Sec. 5.3.2); absent: the multipath-free \
                      orientation spectrum (Sec. 5.3.1)",
                 ),
+                (
+                    "coupling",
+                    false,
+                    "the tag phase shift and scaled modulation factor (Sec. 5.5; tagsight \
+                     calibrate orien3d); absent: the params' values",
+                ),
             ],
         }
     }
@@ -163,6 +169,9 @@ pub struct CalibrationFile {
     /// `patterns`: a tag pair's radiation patterns (orien3d: required).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub patterns: Option<PathBuf>,
+    /// `coupling`: φ_T and ε²ρ_T^Δ from `tagsight calibrate orien3d` (orien3d: optional).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub coupling: Option<PathBuf>,
 }
 
 impl CalibrationFile {
@@ -171,7 +180,7 @@ impl CalibrationFile {
         self.entries().iter().all(|(_, p)| p.is_none())
     }
 
-    fn entries(&self) -> [(&'static str, Option<&PathBuf>); 6] {
+    fn entries(&self) -> [(&'static str, Option<&PathBuf>); 7] {
         [
             ("camera", self.camera.as_ref()),
             ("belt_plane", self.belt_plane.as_ref()),
@@ -179,6 +188,7 @@ impl CalibrationFile {
             ("phase_offsets", self.phase_offsets.as_ref()),
             ("orientation_model", self.orientation_model.as_ref()),
             ("patterns", self.patterns.as_ref()),
+            ("coupling", self.coupling.as_ref()),
         ]
     }
 }
@@ -571,6 +581,8 @@ pub struct Orien3dCalibration {
     pub patterns: Option<PathBuf>,
     /// The fine-tuned CNN, if any.
     pub orientation_model: Option<PathBuf>,
+    /// The coupling calibration, if any.
+    pub coupling: Option<PathBuf>,
 }
 
 /// What a task is, with its kind's parameters and calibration.
@@ -651,6 +663,7 @@ impl Task {
                     phase_offsets: Some(c.phase_offsets.clone()),
                     orientation_model: None,
                     patterns: None,
+                    coupling: None,
                 },
                 table(toml::Value::try_from(params)),
             ),
@@ -673,6 +686,7 @@ impl Task {
                 CalibrationFile {
                     orientation_model: c.orientation_model.clone(),
                     patterns: c.patterns.clone(),
+                    coupling: c.coupling.clone(),
                     ..CalibrationFile::default()
                 },
                 table(toml::Value::try_from(Orien3dParamsFile {
@@ -1005,6 +1019,7 @@ fn validate_spec(
                 calibration: Orien3dCalibration {
                     orientation_model: file("orientation_model"),
                     patterns: file("patterns"),
+                    coupling: file("coupling"),
                 },
             }
         }

@@ -229,6 +229,7 @@ pub fn build_tasks_for_session(
                     source: Box::new(source),
                 };
                 let setup = Orien3dSetup::load(t, cfg.reader.mode).map_err(err)?;
+                example_files.extend(setup.example_files.iter().cloned());
                 let shared = SharedOrien3dCounters::default();
                 // Built once here so that bad weights stop the start.
                 Orien3dTask::new(id, t.clone(), setup.clone(), shared.clone()).map_err(err)?;

@@ -20,7 +20,9 @@ use serde::Serialize;
 use crate::antenna::file::{self as pattern_file, PatternFileError};
 use crate::antenna::Geometry;
 use crate::config::{Orien3dParams, ReaderMode, Task as TaskConfig, TaskSpec};
+use crate::fusion::focus::calibration::input_file::InputFileError;
 use crate::fusion::orien3d::cnn::{self, OrientationNet, WeightsError};
+use crate::fusion::orien3d::coupling_file;
 use crate::fusion::orien3d::estimate::{estimate_orientation, EstimateMethod, EstimateSkip};
 use crate::fusion::orien3d::fingerprint::{
     model_phase_eq_5_4, window_fingerprint, FingerprintSkip, TagSample,
@@ -75,6 +77,9 @@ pub enum Orien3dTaskError {
     /// The weights file cannot be used.
     #[error("calibration.orientation_model: {0}")]
     Weights(#[from] WeightsError),
+    /// The coupling file cannot be used.
+    #[error("calibration.coupling: {0}")]
+    Coupling(#[from] InputFileError),
 }
 
 /// What an `orien3d` task reads once at the start: its model and, if any, the CNN's weights.
@@ -88,6 +93,21 @@ pub struct Orien3dSetup {
     pub model_rssi_range_db: f64,
     /// Whether the reader's mode is PR-ASK (the phase convention, Eq. 5.4).
     pub pr_ask: bool,
+    /// φ_T and ε²ρ_T^Δ in use, and where they come from (`params` or the coupling file).
+    pub coupling: CouplingInUse,
+    /// Calibration files marked `example = true`.
+    pub example_files: Vec<PathBuf>,
+}
+
+/// The coupling constants a task runs with.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct CouplingInUse {
+    /// φ_T, rad.
+    pub tag_phase_shift_rad: f64,
+    /// ε²ρ_T^Δ.
+    pub modulation_factor: f64,
+    /// `params`, or the coupling file's path.
+    pub source: String,
 }
 
 impl Orien3dSetup {
@@ -137,12 +157,44 @@ impl Orien3dSetup {
                 )));
             }
         }
-        let model =
-            PairModel::from_pattern_set(&set, params.modulation_factor, params.tag_phase_shift_rad)
-                .map_err(|source| Orien3dTaskError::Model {
-                    path: path.clone(),
-                    source,
-                })?;
+        let mut example_files = Vec::new();
+        let coupling = match &calibration.coupling {
+            None => CouplingInUse {
+                tag_phase_shift_rad: params.tag_phase_shift_rad,
+                modulation_factor: params.modulation_factor,
+                source: "params".into(),
+            },
+            Some(c) => {
+                let f = coupling_file::load(c)?;
+                if (f.tag_spacing_m - params.tag_spacing_m).abs() > 1e-6 {
+                    return Err(InputFileError::invalid(
+                        c,
+                        vec![format!(
+                            "tag_spacing_m = {} m, the task's params.tag_spacing_m is {} m",
+                            f.tag_spacing_m, params.tag_spacing_m
+                        )],
+                    )
+                    .into());
+                }
+                if f.example {
+                    example_files.push(c.clone());
+                }
+                CouplingInUse {
+                    tag_phase_shift_rad: f.tag_phase_shift_rad,
+                    modulation_factor: f.modulation_factor,
+                    source: c.display().to_string(),
+                }
+            }
+        };
+        let model = PairModel::from_pattern_set(
+            &set,
+            coupling.modulation_factor,
+            coupling.tag_phase_shift_rad,
+        )
+        .map_err(|source| Orien3dTaskError::Model {
+            path: path.clone(),
+            source,
+        })?;
         let weights = match &calibration.orientation_model {
             None => None,
             Some(w) => {
@@ -185,6 +237,8 @@ impl Orien3dSetup {
             model: Arc::new(model),
             weights,
             pr_ask: super::mvo::pr_ask(mode),
+            coupling,
+            example_files,
         })
     }
 }
@@ -230,6 +284,8 @@ pub struct Orien3dTaskCounters {
     pub estimate_ns: u64,
     /// `cnn` or `spectrum`.
     pub estimator: &'static str,
+    /// φ_T and ε²ρ_T^Δ in use.
+    pub coupling: Option<CouplingInUse>,
 }
 
 impl Orien3dTaskCounters {
@@ -296,6 +352,7 @@ impl Orien3dTask {
         }
         let counters = Orien3dTaskCounters {
             estimator: if net.is_some() { "cnn" } else { "spectrum" },
+            coupling: Some(setup.coupling.clone()),
             ..Orien3dTaskCounters::default()
         };
         Ok(Self {

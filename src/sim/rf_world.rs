@@ -159,8 +159,9 @@ impl RfWorld for SceneRf {
                 }
             })
             .collect::<Vec<_>>();
-        // Two-tag arrays: each tag couples with the other (thesis Eq. 5.2).
-        for arr in &state.arrays {
+        // Two-tag arrays: each tag couples with the other (thesis Eq. 5.2), unless the scene
+        // reads them apart (a non-coupling calibration recording, Sec. 5.5).
+        for arr in state.arrays.iter().filter(|a| a.coupled) {
             let find = |epc: &str| {
                 state
                     .tags

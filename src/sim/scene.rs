@@ -567,6 +567,19 @@ pub struct TagArray {
     /// Orientation sweep; absent = the array keeps the box's static orientation.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub sweep: Option<Sweep>,
+    /// Whether the two tags couple (default true). `false` reads each tag as it would be read
+    /// alone at its place, the other removed: the thesis' non-coupling recordings of Sec. 5.5
+    /// (Fig. 5.5a), which `tagsight calibrate orien3d` pairs with coupled ones.
+    #[serde(default = "default_coupled", skip_serializing_if = "is_true")]
+    pub coupled: bool,
+}
+
+fn default_coupled() -> bool {
+    true
+}
+
+fn is_true(b: &bool) -> bool {
+    *b
 }
 
 fn default_spacing_m() -> f64 {
@@ -2115,6 +2128,8 @@ pub struct ArrayState {
     pub azimuth_deg: f64,
     /// Elevation β of the antenna seen from the array, degrees, 0..=90 (Eq. 5.30).
     pub elevation_deg: f64,
+    /// Whether its tags couple ([`TagArray::coupled`]).
+    pub coupled: bool,
 }
 
 /// Everything that moves, at one instant.
@@ -2429,6 +2444,7 @@ impl Scene {
                     pose: array_pose,
                     azimuth_deg,
                     elevation_deg,
+                    coupled: arr.coupled,
                 });
             }
         }

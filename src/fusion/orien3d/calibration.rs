@@ -168,6 +168,67 @@ pub fn calibrate(
     })
 }
 
+/// Largest ε²ρ_T^Δ Eq. 5.21b's bounds admit (ours: twice Table 5.1's largest, 1.027; the
+/// thesis' bound `max(g) g₁₂ g₂₁` alone would refuse any ε²ρ above 1, and its own 4 cm value is
+/// 1.027).
+pub const MAX_SCALED_MODULATION: f64 = 2.0;
+
+/// The constants of Eq. 5.15–5.28 for a pair model: λ, D, Eq. 5.21b's bounds
+/// `MAX_SCALED_MODULATION · max(g_{T2}) 𝔻₁₂𝔻₂₁` (for `U_{T1}`) and `… max(g_{T1}) …` (for
+/// `U_{T2}`) from its pattern set, and 𝔻₁₂𝔻₂₁.
+pub fn constants_of(model: &super::model::PairModel) -> CalibrationConstants {
+    let m = model.coupling.mutual_directivity;
+    CalibrationConstants {
+        wavelength_m: model.wavelength_m,
+        spacing_m: model.spacing_m,
+        u_max: [
+            MAX_SCALED_MODULATION * model.max_gain(1) * m,
+            MAX_SCALED_MODULATION * model.max_gain(0) * m,
+        ],
+        mutual_directivity: m,
+    }
+}
+
+/// The recordings of two sessions made at the same places, one with the tags apart
+/// (non-coupling: each read as if alone) and one side by side (coupling), as the thesis records
+/// them (Sec. 5.5, Fig. 5.5a): for every window of `window_ns` over the span both cover, the
+/// window fingerprint of each ([`super::fingerprint::window_fingerprint`]); windows where
+/// either lacks a tag are left out. Times are the readers' (both sessions on one timeline).
+pub fn coupling_recordings(
+    apart: [&[super::fingerprint::TagSample]; 2],
+    together: [&[super::fingerprint::TagSample]; 2],
+    window_ns: i64,
+) -> Vec<CouplingRecording> {
+    use super::fingerprint::window_fingerprint;
+    let span = |v: [&[super::fingerprint::TagSample]; 2]| {
+        let first = v.iter().filter_map(|s| s.first()).map(|s| s.utc_ns).max();
+        let last = v.iter().filter_map(|s| s.last()).map(|s| s.utc_ns).min();
+        first.zip(last)
+    };
+    let (Some((a0, a1)), Some((t0, t1))) = (span(apart), span(together)) else {
+        return Vec::new();
+    };
+    let (start, end) = (a0.max(t0), a1.min(t1));
+    if window_ns <= 0 || end <= start {
+        return Vec::new();
+    }
+    let mut out = Vec::new();
+    let mut t = start.saturating_add(window_ns);
+    while t <= end {
+        if let (Ok(a), Ok(g)) = (
+            window_fingerprint(apart[0], apart[1], t, window_ns),
+            window_fingerprint(together[0], together[1], t, window_ns),
+        ) {
+            out.push(CouplingRecording {
+                apart: [a.fingerprint.tag1, a.fingerprint.tag2],
+                together: [g.fingerprint.tag1, g.fingerprint.tag2],
+            });
+        }
+        t = t.saturating_add(window_ns);
+    }
+    out
+}
+
 /// Eq. 5.26: `ρ = (Z_chip − Z_ant*) / (Z_chip + Z_ant)`.
 pub fn reflection_coefficient_eq_5_26(z_chip: Complex64, z_ant: Complex64) -> Complex64 {
     (z_chip - z_ant.conj()) / (z_chip + z_ant)

@@ -12,11 +12,13 @@
 //! - [`train`]: simulated fingerprints from the model, pre-training and fine-tuning.
 //! - [`fingerprint`]: the reader's reports to Eq. 5.4's convention, a window's reads combined.
 //! - [`estimate`]: one fingerprint to one orientation (the CNN, else Eq. 5.11).
+//! - [`coupling_file`]: φ_T and ε²ρ_T^Δ as `tagsight calibrate orien3d` writes them.
 //!
 //! Plain functions over plain data; uses [`crate::antenna`]'s types, never [`crate::sim`].
 
 pub mod calibration;
 pub mod cnn;
+pub mod coupling_file;
 pub mod estimate;
 pub mod fingerprint;
 pub mod model;
