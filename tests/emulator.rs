@@ -341,6 +341,7 @@ async fn try_bare_connection(addr: &str, response_timeout: Duration) -> Option<C
         response_timeout,
         llrp::framer::DEFAULT_MAX_MESSAGE_LEN,
         None,
+        None,
     )
     .await
     .expect("connect");

@@ -15,6 +15,8 @@
 //! - [`emulator`]: an LLRP server that behaves like an R420, with fault switches.
 //! - [`clock`]: injected time: the system clock, or the simulator's virtual clock.
 //! - [`capture`]: pcap/pcapng of an LLRP TCP conversation: writer and reassembling reader.
+//! - [`tls`]: LLRP over TLS (port 5085): the client's trust (pinned reader certificate or CAs),
+//!   the emulator's server side, certificate and key parsing, the plain-or-TLS stream.
 //!
 //! Every message and parameter type implements `serde::Serialize` (for `tagsight decode` and
 //! any other JSON view), byte strings as lower-case hex ([`wire::serialize_hex`]).
@@ -29,6 +31,7 @@ pub mod framer;
 pub mod message;
 pub mod params;
 pub mod tagread;
+pub mod tls;
 pub mod wire;
 
 pub use error::{DecodeError, DecodeErrorKind, DecodeResult};

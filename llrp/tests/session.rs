@@ -313,6 +313,7 @@ async fn connection_when_free(addr: &str) -> Connection {
             Duration::from_secs(2),
             1 << 20,
             None,
+            None,
         )
         .await
         .expect("connect");

@@ -14,6 +14,7 @@ use tokio_util::codec::Framed;
 use crate::framer::{Frame, FrameError, LlrpCodec};
 use crate::message::{msg_type, type_name, Message, MessageBody};
 use crate::params::status::LlrpStatus;
+use crate::tls::{describe_handshake_error, describe_session_error, LlrpStream, TlsClient};
 
 use super::ClientError;
 
@@ -37,9 +38,11 @@ pub trait Tap: Send {
     fn closed(&mut self);
 }
 
-/// A framed connection to a reader.
+/// A framed connection to a reader: plain TCP, or TLS over TCP.
 pub struct Connection {
-    framed: Framed<TcpStream, LlrpCodec>,
+    framed: Framed<LlrpStream, LlrpCodec>,
+    /// The reader's address as given (for errors).
+    addr: String,
     next_id: u32,
     pending: VecDeque<Frame>,
     tap: Option<Box<dyn Tap>>,
@@ -54,27 +57,47 @@ pub struct Connection {
 const MAX_PENDING: usize = 4096;
 
 impl Connection {
-    /// Connects within `timeout`.
+    /// Connects within `timeout`; with `tls`, then runs the TLS handshake within `timeout`
+    /// again. There is no plaintext fallback: a failed handshake is an error.
+    ///
+    /// The tap sees the LLRP messages as they are before encryption and after decryption, on
+    /// the TCP connection's addresses.
     ///
     /// # Errors
-    /// [`ClientError::Connect`] on refusal or timeout.
+    /// [`ClientError::Connect`] on refusal or timeout, [`ClientError::Tls`] when the handshake
+    /// fails or times out.
     pub async fn connect(
         addr: &str,
         timeout: Duration,
         response_timeout: Duration,
         max_message_len: usize,
+        tls: Option<&TlsClient>,
         mut tap: Option<Box<dyn Tap>>,
     ) -> Result<Self, ClientError> {
-        let stream = tokio::time::timeout(timeout, TcpStream::connect(addr))
+        let tcp = tokio::time::timeout(timeout, TcpStream::connect(addr))
             .await
             .map_err(|_| ClientError::Connect(format!("{addr}: no answer within {timeout:?}")))?
             .map_err(|e| ClientError::Connect(format!("{addr}: {e}")))?;
-        stream.set_nodelay(true).ok();
-        if let (Some(tap), Ok(l), Ok(p)) = (tap.as_mut(), stream.local_addr(), stream.peer_addr()) {
+        tcp.set_nodelay(true).ok();
+        let (local, peer) = (tcp.local_addr(), tcp.peer_addr());
+        let stream = match tls {
+            None => LlrpStream::Tcp(tcp),
+            Some(tls) => tokio::time::timeout(timeout, tls.handshake(tcp))
+                .await
+                .map_err(|_| {
+                    ClientError::Tls(format!(
+                        "{addr}: TLS handshake not done within {timeout:?} (is LLRP over TLS \
+                         enabled on this port?)"
+                    ))
+                })?
+                .map_err(|e| ClientError::Tls(describe_handshake_error(addr, &e)))?,
+        };
+        if let (Some(tap), Ok(l), Ok(p)) = (tap.as_mut(), local, peer) {
             tap.connected(l, p);
         }
         Ok(Self {
             framed: Framed::new(stream, LlrpCodec::new(max_message_len)),
+            addr: addr.to_owned(),
             next_id: 1,
             pending: VecDeque::new(),
             tap,
@@ -104,7 +127,8 @@ impl Connection {
         if let Some(tap) = self.tap.as_mut() {
             tap.message(Direction::ToReader, &bytes);
         }
-        self.framed.send(bytes).await.map_err(frame_err)
+        let r = self.framed.send(bytes).await;
+        r.map_err(|e| frame_err(&self.addr, e))
     }
 
     /// The next frame from the reader: a queued one first, else from the socket.
@@ -123,7 +147,7 @@ impl Connection {
     async fn read_frame(&mut self) -> Result<Frame, ClientError> {
         let f = match self.framed.next().await {
             Some(Ok(f)) => f,
-            Some(Err(e)) => return Err(frame_err(e)),
+            Some(Err(e)) => return Err(frame_err(&self.addr, e)),
             None => return Err(ClientError::Closed),
         };
         if let Some(tap) = self.tap.as_mut() {
@@ -202,9 +226,12 @@ impl Drop for Connection {
     }
 }
 
-fn frame_err(e: FrameError) -> ClientError {
+fn frame_err(addr: &str, e: FrameError) -> ClientError {
     match e {
-        FrameError::Io(e) => ClientError::Io(e.to_string()),
+        FrameError::Io(e) => match describe_session_error(addr, &e) {
+            Some(tls) => ClientError::Tls(tls),
+            None => ClientError::Io(e.to_string()),
+        },
         FrameError::BadHeader(e) => ClientError::Frame(e),
     }
 }

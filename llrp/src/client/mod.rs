@@ -39,6 +39,10 @@ pub enum ClientError {
     /// TCP connect failed or timed out.
     #[error("connect failed: {0}")]
     Connect(String),
+    /// The TLS handshake failed (the reader's certificate refused, the peer does not speak TLS,
+    /// a client certificate wanted...) or timed out: what and why.
+    #[error("{0}")]
+    Tls(String),
     /// The reader refused the connection in its ConnectionAttemptEvent.
     #[error("reader refused the connection (ConnectionAttemptEvent status {0}: another client is connected)")]
     Refused(u16),
@@ -69,6 +73,14 @@ pub enum ClientError {
         request: &'static str,
         status: Box<LlrpStatus>,
     },
+    /// A plaintext connection got no ConnectionAttemptEvent: a reader sends one at once, a
+    /// TLS port waits for the client's handshake and sends nothing.
+    #[error(
+        "no ConnectionAttemptEvent within {0:?} of connecting: a reader sends one at once, \
+         a port that speaks LLRP over TLS (5085 by default) sends nothing to a plaintext client \
+         (configure TLS for it)"
+    )]
+    NoConnectionEvent(Duration),
     /// No keepalive from the reader for too long.
     #[error("link dead: no message for {0:?}")]
     LinkDead(Duration),
@@ -83,7 +95,7 @@ pub enum ClientError {
 /// How to reach and drive the reader.
 #[derive(Debug, Clone)]
 pub struct ClientConfig {
-    /// `host:port` (LLRP's port is 5084).
+    /// `host:port` (LLRP's port is 5084; LLRP over TLS, 5085).
     pub addr: String,
     /// TCP connect timeout.
     pub connect_timeout: Duration,
@@ -103,6 +115,8 @@ pub struct ClientConfig {
     pub backoff_initial: Duration,
     /// Reconnection backoff: largest delay.
     pub backoff_max: Duration,
+    /// LLRP over TLS: `None` is plain TCP. Never a fallback from one to the other.
+    pub tls: Option<crate::tls::TlsClient>,
 }
 
 impl ClientConfig {
@@ -120,6 +134,7 @@ impl ClientConfig {
             max_message_len: crate::framer::DEFAULT_MAX_MESSAGE_LEN,
             backoff_initial: Duration::from_millis(500),
             backoff_max: Duration::from_secs(30),
+            tls: None,
         }
     }
 }
@@ -155,10 +170,11 @@ impl Session {
             cfg.connect_timeout,
             cfg.response_timeout,
             cfg.max_message_len,
+            cfg.tls.as_ref(),
             tap,
         )
         .await?;
-        wait_for_connection_event(&mut conn, cfg.response_timeout).await?;
+        wait_for_connection_event(&mut conn, cfg.response_timeout, cfg.tls.is_some()).await?;
         let caps = conn
             .request(MessageBody::GetReaderCapabilities {
                 requested_data: 0,
@@ -297,14 +313,18 @@ impl Session {
 async fn wait_for_connection_event(
     conn: &mut Connection,
     timeout: Duration,
+    tls: bool,
 ) -> Result<(), ClientError> {
     let deadline = Instant::now() + timeout;
     loop {
         let f = tokio::time::timeout_at(deadline, conn.next_frame())
             .await
-            .map_err(|_| ClientError::Timeout {
-                request: "ConnectionAttemptEvent",
-                after: timeout,
+            .map_err(|_| match tls {
+                false => ClientError::NoConnectionEvent(timeout),
+                true => ClientError::Timeout {
+                    request: "ConnectionAttemptEvent",
+                    after: timeout,
+                },
             })??;
         if f.header.ty != msg_type::READER_EVENT_NOTIFICATION {
             continue;

@@ -33,9 +33,8 @@ use std::time::Duration;
 
 use bytes::Bytes;
 use futures::StreamExt;
-use tokio::io::AsyncWriteExt;
-use tokio::net::tcp::OwnedWriteHalf;
-use tokio::net::{TcpListener, TcpStream};
+use tokio::io::{AsyncWriteExt, WriteHalf};
+use tokio::net::TcpListener;
 use tokio::sync::{mpsc, watch, Mutex};
 use tokio::task::JoinHandle;
 use tokio::time::Instant;
@@ -57,6 +56,7 @@ use crate::params::report::{
 use crate::params::rospec::ro_report_trigger;
 use crate::params::rospec::{RoReportSpec, RoSpec, SpecParameter, TagReportContentSelector};
 use crate::params::status::{status_code as sc, LlrpStatus, Timestamp};
+use crate::tls::{LlrpStream, TlsServer};
 use outbox::{Kind, Notice, Outbox};
 
 pub use field::{FieldContext, FieldRead, SimpleField, TagField};
@@ -89,6 +89,10 @@ pub const CLOSE_GRACE: Duration = Duration::from_millis(250);
 const REFUSE_GRACE: Duration = Duration::from_secs(1);
 /// Momentary connections queued for the session to judge; more at once are refused outright.
 const MOMENTARY_QUEUE: usize = 16;
+/// With TLS, how long a new connection's handshake may take before it is dropped.
+pub const TLS_HANDSHAKE_TIMEOUT: Duration = Duration::from_secs(10);
+/// With TLS, the most handshakes under way at once; connections beyond are closed at once.
+const MAX_PENDING_HANDSHAKES: usize = 32;
 
 /// What advances the tag field and sends the reports due.
 #[derive(Clone)]
@@ -132,6 +136,10 @@ pub struct EmulatorConfig {
     pub report_backlog_bytes: usize,
     /// Faults every session suffers at set times after its client connected.
     pub fault_plan: FaultPlan,
+    /// LLRP over TLS: every connection is a TLS server handshake first (within
+    /// [`TLS_HANDSHAKE_TIMEOUT`]); one that fails is closed and counted in
+    /// [`Stats::tls_handshakes_failed`]. `None`: plain TCP.
+    pub tls: Option<TlsServer>,
 }
 
 impl Default for EmulatorConfig {
@@ -145,6 +153,7 @@ impl Default for EmulatorConfig {
             takeover_after: DEFAULT_TAKEOVER_AFTER,
             report_backlog_bytes: DEFAULT_REPORT_BACKLOG_BYTES,
             fault_plan: FaultPlan::default(),
+            tls: None,
         }
     }
 }
@@ -245,6 +254,9 @@ pub struct Stats {
     pub reads_skipped: AtomicU64,
     /// Messages received that did not decode.
     pub bad_messages: AtomicU64,
+    /// TLS handshakes that failed or timed out (the client refused the certificate, spoke
+    /// plaintext, sent nothing), or were not started because too many were under way.
+    pub tls_handshakes_failed: AtomicU64,
 }
 
 /// A running emulator.
@@ -308,7 +320,7 @@ struct Shared {
 /// The task serving the established connection, and where it takes momentary ones.
 struct Established {
     task: JoinHandle<()>,
-    momentary: mpsc::Sender<TcpStream>,
+    momentary: mpsc::Sender<LlrpStream>,
 }
 
 async fn accept_loop(
@@ -317,11 +329,15 @@ async fn accept_loop(
     mut shutdown: watch::Receiver<bool>,
 ) {
     let mut current: Option<Established> = None;
+    // TLS connections whose handshake is done (each handshake runs in a task of its own, so a
+    // client that never finishes one holds up nobody).
+    let (handshaken_tx, mut handshaken) = mpsc::channel::<LlrpStream>(MOMENTARY_QUEUE);
+    let handshakes = Arc::new(tokio::sync::Semaphore::new(MAX_PENDING_HANDSHAKES));
     loop {
-        tokio::select! {
+        let stream = tokio::select! {
             r = listener.accept() => {
-                let stream = match r {
-                    Ok((s, _)) => s,
+                let (tcp, peer) = match r {
+                    Ok(s) => s,
                     Err(e) => {
                         // Out of file descriptors and the like: try again shortly.
                         tracing::debug!(error = %e, "emulator accept failed");
@@ -329,38 +345,77 @@ async fn accept_loop(
                         continue;
                     }
                 };
-                stream.set_nodelay(true).ok();
-                let stream = match current.as_ref() {
-                    Some(c) if !c.task.is_finished() => match c.momentary.try_send(stream) {
-                        Ok(()) => continue, // the session judges it
-                        Err(mpsc::error::TrySendError::Full(s)) => {
-                            shared.stats.refused.fetch_add(1, Ordering::Relaxed);
-                            tokio::spawn(refuse(s, shared.cfg.clock.now_utc_us()));
-                            continue;
-                        }
-                        // The session is ending: this connection follows it.
-                        Err(mpsc::error::TrySendError::Closed(s)) => s,
-                    },
-                    _ => stream,
+                tcp.set_nodelay(true).ok();
+                let Some(tls) = shared.cfg.tls.clone() else {
+                    take_connection(&mut current, LlrpStream::Tcp(tcp), &shared, &shutdown).await;
+                    continue;
                 };
-                if let Some(c) = current.take() {
-                    let _ = c.task.await;
-                }
-                current = Some(establish(shared.clone(), stream, shutdown.clone()));
+                let Ok(permit) = Arc::clone(&handshakes).try_acquire_owned() else {
+                    shared.stats.tls_handshakes_failed.fetch_add(1, Ordering::Relaxed);
+                    tracing::warn!(%peer, "emulator: too many TLS handshakes under way; closing");
+                    continue;
+                };
+                let (tx, stats) = (handshaken_tx.clone(), shared.stats.clone());
+                tokio::spawn(async move {
+                    let _permit = permit;
+                    match tokio::time::timeout(TLS_HANDSHAKE_TIMEOUT, tls.handshake(tcp)).await {
+                        Ok(Ok(s)) => {
+                            let _ = tx.send(s).await;
+                        }
+                        Ok(Err(e)) => {
+                            stats.tls_handshakes_failed.fetch_add(1, Ordering::Relaxed);
+                            tracing::warn!(%peer, error = %e, "emulator: TLS handshake failed");
+                        }
+                        Err(_) => {
+                            stats.tls_handshakes_failed.fetch_add(1, Ordering::Relaxed);
+                            tracing::warn!(%peer, ?TLS_HANDSHAKE_TIMEOUT, "emulator: TLS handshake timed out");
+                        }
+                    }
+                });
+                continue;
             }
+            Some(s) = handshaken.recv() => s,
             _ = shutdown.changed() => break,
-        }
+        };
+        take_connection(&mut current, stream, &shared, &shutdown).await;
     }
     if let Some(c) = current {
         let _ = c.task.await;
     }
 }
 
+/// A new connection (TLS handshake done, if any): the established one when there is none,
+/// else a momentary one for the established session to judge.
+async fn take_connection(
+    current: &mut Option<Established>,
+    stream: LlrpStream,
+    shared: &Arc<Shared>,
+    shutdown: &watch::Receiver<bool>,
+) {
+    let stream = match current.as_ref() {
+        Some(c) if !c.task.is_finished() => match c.momentary.try_send(stream) {
+            Ok(()) => return, // the session judges it
+            Err(mpsc::error::TrySendError::Full(s)) => {
+                shared.stats.refused.fetch_add(1, Ordering::Relaxed);
+                tokio::spawn(refuse(s, shared.cfg.clock.now_utc_us()));
+                return;
+            }
+            // The session is ending: this connection follows it.
+            Err(mpsc::error::TrySendError::Closed(s)) => s,
+        },
+        _ => stream,
+    };
+    if let Some(c) = current.take() {
+        let _ = c.task.await;
+    }
+    *current = Some(establish(shared.clone(), stream, shutdown.clone()));
+}
+
 /// Serves `stream` as the established connection, then each momentary connection that takes
 /// over from it, until one ends with none waiting.
 fn establish(
     shared: Arc<Shared>,
-    stream: TcpStream,
+    stream: LlrpStream,
     shutdown: watch::Receiver<bool>,
 ) -> Established {
     let (tx, mut rx) = mpsc::channel(MOMENTARY_QUEUE);
@@ -407,7 +462,7 @@ fn encoded(m: &Message) -> Bytes {
 
 /// Tells a momentary connection that a client is connected, and closes it (LLRP 1.0.1
 /// section 18.1), giving up after [`REFUSE_GRACE`].
-async fn refuse(mut stream: TcpStream, now_us: u64) {
+async fn refuse(mut stream: LlrpStream, now_us: u64) {
     let m = connection_event(
         now_us,
         connection_status::FAILED_CLIENT_INITIATED_CONNECTION_EXISTS,
@@ -543,20 +598,23 @@ impl Session {
     /// (the others waiting are refused).
     async fn run(
         mut self,
-        stream: TcpStream,
+        stream: LlrpStream,
         mut shutdown: watch::Receiver<bool>,
-        momentary: &mut mpsc::Receiver<TcpStream>,
-    ) -> Option<TcpStream> {
+        momentary: &mut mpsc::Receiver<LlrpStream>,
+    ) -> Option<LlrpStream> {
         let shared = self.shared.clone();
         let cfg = &shared.cfg;
         let faults = shared.faults.clone();
         let stats = shared.stats.clone();
-        let (rd, mut wr) = stream.into_split();
+        let tls = stream.is_tls();
+        // Whether the TLS layer may hold bytes not yet on the socket.
+        let mut unflushed = false;
+        let (rd, mut wr) = tokio::io::split(stream);
         let mut frames = FramedRead::new(rd, LlrpCodec::default());
         let mut out = Outbox::new();
         let mut notices = Vec::new();
         // Momentary connections whose ConnectionAttemptEvent is queued here, oldest first.
-        let mut waiting: VecDeque<(u64, TcpStream)> = VecDeque::new();
+        let mut waiting: VecDeque<(u64, LlrpStream)> = VecDeque::new();
         let mut next_probe = 0u64;
         let mut momentary_open = true;
         out.push(
@@ -600,7 +658,9 @@ impl Session {
             } else {
                 cfg.takeover_after.min(cfg.write_timeout)
             };
-            let stall_at = out.has_bytes().then(|| out.last_progress() + stall_limit);
+            // TLS keeps what it could not write yet in its own buffer: that counts as unwritten.
+            let stall_at =
+                (out.has_bytes() || unflushed).then(|| out.last_progress() + stall_limit);
             let inbox_due = inbox.front().map(|(t, _)| *t);
             let keepalive_due = next_keepalive;
             let mut answered = false;
@@ -632,14 +692,22 @@ impl Session {
                         answered = true;
                     }
                 }
-                r = wr.write(out.front()), if out.has_bytes() => match r {
-                    Ok(n) if n > 0 => out.advance(n),
-                    Ok(_) => break End::Over,
-                    Err(e) => {
-                        tracing::debug!(error = %e, "emulator session: write failed");
-                        break End::Over;
+                // The queue's front, or (TLS, queue empty) what the TLS layer still holds: it
+                // writes records as the socket takes them and keeps the rest until flushed.
+                r = write_or_flush(&mut wr, out.front()), if out.has_bytes() || unflushed => {
+                    match r {
+                        Ok(Written::Bytes(n)) if n > 0 => {
+                            out.advance(n);
+                            unflushed = tls;
+                        }
+                        Ok(Written::Flushed) => unflushed = false,
+                        Ok(Written::Bytes(_)) => break End::Over,
+                        Err(e) => {
+                            tracing::debug!(error = %e, "emulator session: write failed");
+                            break End::Over;
+                        }
                     }
-                },
+                }
                 t = next_tick(&mut timer, &mut ticks) => {
                     let elapsed = connected_at.elapsed();
                     if Faults::take(&faults.drop_connection)
@@ -1369,7 +1437,7 @@ impl Session {
 /// the connection (a ConnectionCloseEvent, LLRP 1.0.1 section 13.2.6.12: "Before the Reader
 /// closes a connection with the Client that is not solicited by the Client, the Reader SHALL
 /// first attempt to send" it), giving up after [`CLOSE_GRACE`] on a client that does not read.
-async fn goodbye(wr: &mut OwnedWriteHalf, out: &mut Outbox, now_us: u64) {
+async fn goodbye(wr: &mut WriteHalf<LlrpStream>, out: &mut Outbox, now_us: u64) {
     out.truncate();
     let mut d = ReaderEventNotificationData::new(Timestamp::Utc(now_us));
     d.connection_close = Some(ConnectionCloseEvent);
@@ -1392,6 +1460,23 @@ async fn goodbye(wr: &mut OwnedWriteHalf, out: &mut Outbox, now_us: u64) {
         wr.shutdown().await
     })
     .await;
+}
+
+/// What [`write_or_flush`] did.
+enum Written {
+    /// Wrote this many bytes of the queue.
+    Bytes(usize),
+    /// The queue was empty: flushed the stream.
+    Flushed,
+}
+
+/// Writes some of `bytes`, or flushes the stream when there are none.
+async fn write_or_flush(wr: &mut WriteHalf<LlrpStream>, bytes: &[u8]) -> std::io::Result<Written> {
+    if bytes.is_empty() {
+        wr.flush().await.map(|()| Written::Flushed)
+    } else {
+        wr.write(bytes).await.map(Written::Bytes)
+    }
 }
 
 async fn sleep_until_opt(t: Option<Instant>) {
