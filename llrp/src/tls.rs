@@ -35,10 +35,12 @@ use std::task::{Context, Poll};
 use rustls::client::danger::{HandshakeSignatureValid, ServerCertVerified, ServerCertVerifier};
 use rustls::crypto::{CryptoProvider, WebPkiSupportedAlgorithms};
 use rustls::pki_types::pem::PemObject;
-use rustls::pki_types::{CertificateDer, PrivateKeyDer, ServerName, UnixTime};
+use rustls::pki_types::UnixTime;
 use rustls::{CertificateError, DigitallySignedStruct, OtherError, RootCertStore, SignatureScheme};
 use tokio::io::{AsyncRead, AsyncWrite, ReadBuf};
 use tokio::net::TcpStream;
+
+pub use rustls::pki_types::{CertificateDer, PrivateKeyDer, ServerName};
 
 /// LLRP's TLS port (LLRP 1.0.1 section 18.2.1: "The default port for TLS-LLRP connections is
 /// 5085, as established by IANA").

@@ -6,11 +6,16 @@
 //!
 //! The address it bound is printed on stderr as `listening on ADDR` (with `--listen
 //! 127.0.0.1:0` the port is the one the OS chose), so that scripts and tests can connect.
+//!
+//! With `--tls-cert` and `--tls-key` it speaks LLRP over TLS only (as a reader's port 5085
+//! does); `--tls-client-ca` makes it demand a client certificate issued by those CAs.
 
+use std::path::{Path, PathBuf};
 use std::sync::atomic::Ordering;
 use std::time::Duration;
 
 use llrp::emulator::{EmulatorConfig, FaultPlan, Region, SimpleField};
+use llrp::tls::{certificates_from_pem_or_der, private_key_from_pem, TlsServer, TlsServerSettings};
 
 use super::signal::Shutdown;
 use super::CliError;
@@ -76,6 +81,39 @@ pub struct EmulateArgs {
     /// that much late; reports and keepalives go on meanwhile).
     #[arg(long, value_name = "MS", help_heading = FAULTS)]
     pub response_delay_ms: Option<u64>,
+    /// Serve LLRP over TLS with this certificate chain (PEM, leaf first, or one DER
+    /// certificate); needs --tls-key. Plain TCP is then not served.
+    #[arg(long, value_name = "FILE", requires = "tls_key", help_heading = TLS)]
+    pub tls_cert: Option<PathBuf>,
+    /// The private key of --tls-cert (PEM: PKCS#8, PKCS#1 or SEC1, unencrypted).
+    #[arg(long, value_name = "FILE", requires = "tls_cert", help_heading = TLS)]
+    pub tls_key: Option<PathBuf>,
+    /// Demand a client certificate issued by one of these CAs (PEM; a self-signed client
+    /// certificate is its own CA).
+    #[arg(long, value_name = "FILE", requires = "tls_cert", help_heading = TLS)]
+    pub tls_client_ca: Option<PathBuf>,
+}
+
+/// The `--help` heading of the TLS options.
+const TLS: &str = "LLRP over TLS";
+
+/// Largest certificate or key file read, bytes.
+const MAX_TLS_FILE_BYTES: u64 = 1 << 20;
+
+/// The bytes of `--option FILE`, or a [`CliError::TlsOptions`] naming both.
+fn tls_file(option: &str, path: &Path) -> Result<Vec<u8>, CliError> {
+    match crate::bounded_read::read_capped(path, MAX_TLS_FILE_BYTES) {
+        Ok(Ok(b)) => Ok(b),
+        Ok(Err(t)) => Err(CliError::TlsOptions(format!(
+            "{option}: {}: {} bytes, larger than the limit of {MAX_TLS_FILE_BYTES}",
+            path.display(),
+            t.size
+        ))),
+        Err(e) => Err(CliError::TlsOptions(format!(
+            "{option}: {}: cannot read: {e}",
+            path.display()
+        ))),
+    }
 }
 
 /// The `--help` heading of the fault-injection switches.
@@ -93,6 +131,45 @@ fn parse_delay(s: &str) -> Result<Duration, String> {
 }
 
 impl EmulateArgs {
+    /// The TLS server `--tls-*` ask for; `None` without `--tls-cert`.
+    ///
+    /// # Errors
+    /// [`CliError::TlsOptions`] naming the option and file: unreadable, no certificate or key
+    /// in it, a key that is not the certificate's.
+    pub fn tls_server(&self) -> Result<Option<TlsServer>, CliError> {
+        let (Some(cert), Some(key)) = (&self.tls_cert, &self.tls_key) else {
+            return Ok(None);
+        };
+        let bad = |option: &str, path: &Path, e: &dyn std::fmt::Display| {
+            CliError::TlsOptions(format!("{option}: {}: {e}", path.display()))
+        };
+        let chain = certificates_from_pem_or_der(&tls_file("--tls-cert", cert)?)
+            .map_err(|e| bad("--tls-cert", cert, &e))?;
+        let pk = private_key_from_pem(&tls_file("--tls-key", key)?)
+            .map_err(|e| bad("--tls-key", key, &e))?;
+        let client_authorities = match &self.tls_client_ca {
+            Some(p) => Some(
+                certificates_from_pem_or_der(&tls_file("--tls-client-ca", p)?)
+                    .map_err(|e| bad("--tls-client-ca", p, &e))?,
+            ),
+            None => None,
+        };
+        TlsServerSettings {
+            chain,
+            key: pk,
+            client_authorities,
+        }
+        .build()
+        .map(Some)
+        .map_err(|e| {
+            CliError::TlsOptions(format!(
+                "--tls-cert {} / --tls-key {}: {e}",
+                cert.display(),
+                key.display()
+            ))
+        })
+    }
+
     /// The fault plan the switches ask for.
     pub fn fault_plan(&self) -> FaultPlan {
         FaultPlan {
@@ -121,6 +198,7 @@ pub fn slot_us(tags: u32) -> u64 {
 /// [`CliError::Listen`] when the address cannot be bound, [`CliError::Signal`],
 /// [`CliError::Interrupted`].
 pub async fn run(args: EmulateArgs) -> Result<(), CliError> {
+    let tls = args.tls_server()?;
     let mut shutdown = Shutdown::new().map_err(CliError::Signal)?;
     let tags = usize::try_from(args.tags).unwrap_or(usize::MAX);
     let field = SimpleField::new(tags, args.seed, slot_us(args.tags));
@@ -128,6 +206,7 @@ pub async fn run(args: EmulateArgs) -> Result<(), CliError> {
         region: args.hop_table.into(),
         antennas: args.antennas,
         fault_plan: args.fault_plan(),
+        tls: tls.clone(),
         ..EmulatorConfig::default()
     };
     let handle = llrp::emulator::spawn(&args.listen, cfg, Box::new(field))
@@ -147,6 +226,7 @@ pub async fn run(args: EmulateArgs) -> Result<(), CliError> {
         hop_table = ?args.hop_table,
         slot_us = slot_us(args.tags),
         reads_per_s = 1e6 / slot_us(args.tags) as f64,
+        tls = tls.is_some(),
         "emulated R420 ready"
     );
     let plan = args.fault_plan();
@@ -164,6 +244,7 @@ pub async fn run(args: EmulateArgs) -> Result<(), CliError> {
         reads_sent = stats.reads_sent.load(Ordering::Relaxed),
         reads_dropped = stats.reads_dropped.load(Ordering::Relaxed),
         reads_skipped = stats.reads_skipped.load(Ordering::Relaxed),
+        tls_handshakes_failed = stats.tls_handshakes_failed.load(Ordering::Relaxed),
         "shutting down"
     );
     tokio::select! {

@@ -13,6 +13,7 @@ use tokio::time::Instant;
 
 use super::output::{Format, ReadWriter};
 use super::signal::Shutdown;
+use super::tls_args::ReaderTlsArgs;
 use super::CliError;
 
 pub use crate::source::LLRP_PORT;
@@ -20,7 +21,8 @@ pub use crate::source::LLRP_PORT;
 /// Arguments of `tagsight inventory`.
 #[derive(Debug, Clone, clap::Args)]
 pub struct InventoryArgs {
-    /// The reader: HOST or HOST:PORT (port 5084 when omitted; IPv6 as [ADDR]:PORT).
+    /// The reader: HOST or HOST:PORT (port 5084 when omitted, 5085 with --tls-*; IPv6 as
+    /// [ADDR]:PORT).
     #[arg(long, value_name = "HOST[:PORT]")]
     pub reader: String,
     /// Stop after this many seconds (fractions allowed).
@@ -53,6 +55,9 @@ pub struct InventoryArgs {
     /// Stop after this many tag reads.
     #[arg(long, value_name = "N", value_parser = clap::value_parser!(u64).range(1..))]
     pub count: Option<u64>,
+    /// LLRP over TLS.
+    #[command(flatten)]
+    pub tls: ReaderTlsArgs,
 }
 
 /// A positive, finite number of seconds (`--duration`).
@@ -69,24 +74,36 @@ pub(crate) fn parse_seconds(s: &str) -> Result<Duration, String> {
 /// `HOST[:PORT]` as `host:port` for `TcpStream::connect`: the LLRP port is added when none is
 /// given; a bare IPv6 address is bracketed.
 pub fn reader_address(s: &str) -> String {
+    reader_address_or_port(s, LLRP_PORT)
+}
+
+/// [`reader_address`] with `port` added when none is given (5085 for LLRP over TLS).
+pub fn reader_address_or_port(s: &str, port: u16) -> String {
     if s.parse::<SocketAddr>().is_ok() {
         return s.to_owned();
     }
     if let Ok(IpAddr::V6(ip)) = s.parse::<IpAddr>() {
-        return format!("[{ip}]:{LLRP_PORT}");
+        return format!("[{ip}]:{port}");
     }
     if s.starts_with('[') && s.ends_with(']') {
-        return format!("{s}:{LLRP_PORT}");
+        return format!("{s}:{port}");
     }
     match s.rsplit_once(':') {
-        Some((host, port)) if !host.contains(':') && port.parse::<u16>().is_ok() => s.to_owned(),
-        _ => format!("{s}:{LLRP_PORT}"),
+        Some((host, p)) if !host.contains(':') && p.parse::<u16>().is_ok() => s.to_owned(),
+        _ => format!("{s}:{port}"),
     }
 }
 
 /// The client configuration `args` ask for.
-pub fn client_config(args: &InventoryArgs) -> ClientConfig {
-    let mut cfg = ClientConfig::new(reader_address(&args.reader));
+///
+/// # Errors
+/// [`CliError::TlsOptions`] when a `--tls-*` option is wrong.
+pub fn client_config(args: &InventoryArgs) -> Result<ClientConfig, CliError> {
+    let mut cfg = ClientConfig::new(reader_address_or_port(
+        &args.reader,
+        args.tls.default_port(),
+    ));
+    cfg.tls = args.tls.client(&args.reader)?;
     cfg.inventory = InventorySettings {
         antennas: args.antennas.clone(),
         power_dbm: args.power_dbm,
@@ -95,7 +112,7 @@ pub fn client_config(args: &InventoryArgs) -> ClientConfig {
         search_mode: Some(args.search_mode),
         ..InventorySettings::default()
     };
-    cfg
+    Ok(cfg)
 }
 
 /// Why the read loop ended.
@@ -119,7 +136,7 @@ enum End {
 /// [`CliError::Signal`], [`CliError::Interrupted`] on a second signal during the stop.
 pub async fn run(args: InventoryArgs) -> Result<(), CliError> {
     let mut shutdown = Shutdown::new().map_err(CliError::Signal)?;
-    let cfg = client_config(&args);
+    let cfg = client_config(&args)?;
     let pcap = match &args.pcap {
         Some(path) => Some((
             path.clone(),
@@ -133,7 +150,7 @@ pub async fn run(args: InventoryArgs) -> Result<(), CliError> {
     let tap = pcap
         .as_ref()
         .map(|(_, t)| Box::new(t.clone()) as Box<dyn Tap>);
-    tracing::info!(reader = %cfg.addr, "connecting");
+    tracing::info!(reader = %cfg.addr, tls = cfg.tls.is_some(), "connecting");
     let started = tokio::select! {
         r = Session::start(&cfg, tap) => r,
         // Dropping the setup future drops the connection; the capture gets its FIN exchange.

@@ -41,6 +41,7 @@ pub mod run;
 mod signal;
 pub mod simulate;
 pub mod subscribe;
+pub mod tls_args;
 pub mod train;
 
 use std::path::PathBuf;
@@ -184,6 +185,11 @@ pub enum CliError {
     /// `tagsight experiment` failed (the message names the session or file).
     #[error("experiment: {0}")]
     Experiment(String),
+    /// A `--tls-*` option is wrong: a file that cannot be read or parsed, a certificate and key
+    /// that do not match, a bad server name (each named with the option and the file). A
+    /// configuration error: exits with [`crate::config::EX_CONFIG`].
+    #[error("{0}")]
+    TlsOptions(String),
     /// A second SIGINT/SIGTERM arrived during the clean stop.
     #[error("interrupted again during the clean stop; exiting at once")]
     Interrupted,
@@ -194,7 +200,9 @@ impl CliError {
     /// configuration, 1 for everything else.
     pub fn exit_code(&self) -> u8 {
         match self {
-            CliError::Config(_) | CliError::Setup { .. } => crate::config::EX_CONFIG,
+            CliError::Config(_) | CliError::Setup { .. } | CliError::TlsOptions(_) => {
+                crate::config::EX_CONFIG
+            }
             _ => 1,
         }
     }

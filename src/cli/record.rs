@@ -11,8 +11,9 @@ use std::time::Duration;
 use llrp::client::{ClientConfig, InventorySettings};
 use tokio::sync::oneshot;
 
-use super::inventory::{parse_seconds, reader_address};
+use super::inventory::{parse_seconds, reader_address_or_port};
 use super::signal::Shutdown;
+use super::tls_args::ReaderTlsArgs;
 use super::CliError;
 use crate::record::{self, RecordOptions, DEFAULT_QUEUE};
 use crate::source::camera::v4l::{V4lDevice, DEFAULT_TIMEOUT};
@@ -21,7 +22,8 @@ use crate::source::camera::{CameraSettings, PixelFormat, SourceOptions};
 /// Arguments of `tagsight record`.
 #[derive(Debug, Clone, clap::Args)]
 pub struct RecordArgs {
-    /// The reader: HOST or HOST:PORT (port 5084 when omitted; IPv6 as [ADDR]:PORT).
+    /// The reader: HOST or HOST:PORT (port 5084 when omitted, 5085 with --tls-*; IPv6 as
+    /// [ADDR]:PORT).
     #[arg(long, value_name = "HOST[:PORT]")]
     pub reader: String,
     /// The camera's V4L2 device node.
@@ -57,6 +59,9 @@ pub struct RecordArgs {
     /// Transmit power, dBm (default: the reader's maximum).
     #[arg(long, value_name = "DBM", allow_negative_numbers = true)]
     pub power_dbm: Option<f64>,
+    /// LLRP over TLS.
+    #[command(flatten)]
+    pub tls: ReaderTlsArgs,
 }
 
 impl RecordArgs {
@@ -72,8 +77,15 @@ impl RecordArgs {
     }
 
     /// The reader's client configuration (session 2, dual target, as `inventory`'s defaults).
-    pub fn client_config(&self) -> ClientConfig {
-        let mut cfg = ClientConfig::new(reader_address(&self.reader));
+    ///
+    /// # Errors
+    /// [`CliError::TlsOptions`] when a `--tls-*` option is wrong.
+    pub fn client_config(&self) -> Result<ClientConfig, CliError> {
+        let mut cfg = ClientConfig::new(reader_address_or_port(
+            &self.reader,
+            self.tls.default_port(),
+        ));
+        cfg.tls = self.tls.client(&self.reader)?;
         cfg.inventory = InventorySettings {
             antennas: self.antennas.clone(),
             power_dbm: self.power_dbm,
@@ -82,7 +94,7 @@ impl RecordArgs {
             search_mode: Some(2),
             ..InventorySettings::default()
         };
-        cfg
+        Ok(cfg)
     }
 }
 
@@ -97,7 +109,7 @@ pub async fn run(args: RecordArgs) -> Result<(), CliError> {
     let camera = args.camera_settings();
     let opener = V4lDevice::opener(camera.clone(), DEFAULT_TIMEOUT, Arc::clone(&source.clocks));
     let opts = RecordOptions {
-        client: args.client_config(),
+        client: args.client_config()?,
         camera,
         out: args.out.clone(),
         source,

@@ -34,7 +34,10 @@ use std::time::Duration;
 
 use serde::{Deserialize, Serialize};
 
-pub use reader::{ReaderFile, ReaderMode, ReaderSettings, Region, SearchMode};
+pub use reader::{
+    ReaderFile, ReaderMode, ReaderSettings, ReaderTls, ReaderTlsFile, Region, SearchMode,
+    TlsTrustFile,
+};
 pub use task::{
     CalibrationFile, EpcPrefix, FocusCalibration, FocusParams, MvoCalibration, MvoParams,
     MvoPoseSource, MvoSelection, Orien3dCalibration, Orien3dParams, Task, TaskFile, TaskKind,
@@ -618,7 +621,7 @@ impl ConfigFile {
     /// Every problem found, each with its key (line and column are filled in by the caller).
     pub fn validate(&self, base_dir: &Path) -> Result<Config, Vec<Problem>> {
         let mut c = Check::default();
-        let reader = self.reader.validate(&mut c);
+        let reader = self.reader.validate(&mut c, base_dir);
         if let Some(cam) = &self.camera {
             validate_camera(cam, &mut c);
         }
@@ -755,8 +758,12 @@ impl fmt::Display for Config {
             write!(f, ", antenna {a} {p} dBm")?;
         }
         match r.expected_region {
-            Some(reg) => writeln!(f, "; region {}", reg.name())?,
-            None => writeln!(f, "; region not checked")?,
+            Some(reg) => write!(f, "; region {}", reg.name())?,
+            None => write!(f, "; region not checked")?,
+        }
+        match &r.tls {
+            Some(t) => writeln!(f, "; {}", t.summary())?,
+            None => writeln!(f, "; plain TCP (no TLS)")?,
         }
         match &self.camera {
             Some(c) => writeln!(
@@ -823,3 +830,5 @@ pub(crate) fn antenna_keys(m: &BTreeMap<u16, f64>) -> BTreeMap<String, f64> {
 
 #[cfg(test)]
 mod tests;
+#[cfg(test)]
+mod tests_tls;

@@ -4,21 +4,30 @@
 //! [`ReaderSettings`], which maps onto [`llrp::client::ClientConfig`] with
 //! [`ReaderSettings::client_config`]; [`ReaderSettings::check_capabilities`] checks the region
 //! against what the reader reports when it connects. Mode names and numbers, search modes and
-//! ports are the R420's (`shared/docs/impinj-llrp-notes.md`). No thesis equation here.
+//! ports are the R420's (`shared/docs/impinj-llrp-notes.md`). `[reader.tls]` ([`ReaderTlsFile`]
+//! -> [`ReaderTls`]): LLRP over TLS, its certificate files read and checked here, so that a
+//! bad one stops `check-config` as it would `run` (docs/SECURITY.md). No thesis equation here.
 
 use std::collections::BTreeMap;
 use std::fmt;
+use std::path::{Path, PathBuf};
 use std::time::Duration;
 
 use llrp::client::{ClientConfig, InventorySettings};
 use llrp::params::capabilities::{communications_standard as cs, ReaderCapabilities};
 use llrp::params::custom::search_mode;
+use llrp::tls::{
+    certificates_from_pem_or_der, private_key_from_pem, sha256_fingerprint, ClientIdentity,
+    ReaderTrust, TlsClient, TlsClientSettings, TlsSetupError, LLRP_TLS_PORT,
+};
 use serde::{Deserialize, Serialize};
 
 use super::{antenna_keys, duration_ms, Check};
 
 /// LLRP's TCP port.
 pub const DEFAULT_PORT: u16 = 5084;
+/// Largest certificate or key file read, bytes.
+pub const MAX_TLS_FILE_BYTES: u64 = 1 << 20;
 /// The R420's antenna ports.
 pub const R420_PORTS: std::ops::RangeInclusive<u16> = 1..=4;
 /// The R420's transmit power range, dBm (its power table runs from 10.0 to 32.5 dBm in 0.25 dB
@@ -301,6 +310,327 @@ pub struct ReaderFile {
     /// = dBm (`{ 1 = 30.0, 2 = 28.5 }`), ports from `antennas`, 10.0..=32.5 dBm.
     #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
     pub antenna_power_dbm: BTreeMap<String, f64>,
+    /// `[reader.tls]`: LLRP over TLS (absent: plain TCP).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub tls: Option<ReaderTlsFile>,
+}
+
+/// `[reader.tls]` as written: LLRP over TLS (LLRP 1.0.1 section 18.2). With `enabled = true`
+/// exactly one of `pinned_certificate_file` and `ca_file` is required; the other keys are
+/// optional. While `enabled = false` the section is kept but nothing in it is read.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ReaderTlsFile {
+    /// `enabled`: speak TLS to the reader (default false). With it, `reader.address` without a
+    /// port means port 5085.
+    #[serde(default)]
+    pub enabled: bool,
+    /// `pinned_certificate_file`: the reader's own certificate (PEM, or one DER certificate),
+    /// as the reader presents it: the reader must present exactly this one (or one of several
+    /// in the file) and hold its key. No CA, name or expiry check.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub pinned_certificate_file: Option<PathBuf>,
+    /// `ca_file`: CA certificates (PEM); the reader's certificate must be issued by one of
+    /// them, be valid now and name `server_name`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub ca_file: Option<PathBuf>,
+    /// `server_name`: the DNS name or IP address sent in SNI and, with `ca_file`, checked
+    /// against the certificate (default: the host of `reader.address`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub server_name: Option<String>,
+    /// `client_certificate_file`: this host's certificate chain (PEM, leaf first), for a
+    /// reader that asks for one; needs `client_key_file`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub client_certificate_file: Option<PathBuf>,
+    /// `client_key_file`: the private key of `client_certificate_file` (PEM: PKCS#8, PKCS#1
+    /// or SEC1, unencrypted); needs `client_certificate_file`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub client_key_file: Option<PathBuf>,
+}
+
+/// How the reader is trusted, by file.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum TlsTrustFile {
+    /// `pinned_certificate_file`.
+    Pinned(PathBuf),
+    /// `ca_file`.
+    Authorities(PathBuf),
+}
+
+/// `[reader.tls]`, validated: the files (resolved), what they hold (SHA-256 fingerprints) and
+/// the client's TLS built from them. Two are equal when their files, names and certificates'
+/// fingerprints are (the built client follows from those).
+#[derive(Debug, Clone)]
+pub struct ReaderTls {
+    /// Pinned certificate or CA file.
+    pub trust: TlsTrustFile,
+    /// `server_name` as written (`None`: the reader's host).
+    pub server_name: Option<String>,
+    /// The name used: `server_name`, or the reader's host.
+    pub effective_server_name: String,
+    /// Client certificate and key files.
+    pub client_files: Option<(PathBuf, PathBuf)>,
+    /// SHA-256 fingerprints of the pinned or CA certificates, in file order.
+    pub trusted_fingerprints: Vec<String>,
+    /// SHA-256 fingerprint of the client certificate (the leaf).
+    pub client_fingerprint: Option<String>,
+    /// The client configuration.
+    pub client: TlsClient,
+}
+
+impl PartialEq for ReaderTls {
+    fn eq(&self, o: &Self) -> bool {
+        self.trust == o.trust
+            && self.server_name == o.server_name
+            && self.effective_server_name == o.effective_server_name
+            && self.client_files == o.client_files
+            && self.trusted_fingerprints == o.trusted_fingerprints
+            && self.client_fingerprint == o.client_fingerprint
+    }
+}
+
+impl ReaderTls {
+    /// As written in the file (paths resolved).
+    pub fn to_file(&self) -> ReaderTlsFile {
+        let (pinned, ca) = match &self.trust {
+            TlsTrustFile::Pinned(p) => (Some(p.clone()), None),
+            TlsTrustFile::Authorities(p) => (None, Some(p.clone())),
+        };
+        ReaderTlsFile {
+            enabled: true,
+            pinned_certificate_file: pinned,
+            ca_file: ca,
+            server_name: self.server_name.clone(),
+            client_certificate_file: self.client_files.as_ref().map(|(c, _)| c.clone()),
+            client_key_file: self.client_files.as_ref().map(|(_, k)| k.clone()),
+        }
+    }
+
+    /// One line for `check-config`'s summary.
+    pub fn summary(&self) -> String {
+        let trust = match &self.trust {
+            TlsTrustFile::Pinned(p) => format!(
+                "pinned certificate {} (SHA-256 {})",
+                p.display(),
+                self.trusted_fingerprints.join(", ")
+            ),
+            TlsTrustFile::Authorities(p) => {
+                format!("CAs of {} as {}", p.display(), self.effective_server_name)
+            }
+        };
+        match &self.client_fingerprint {
+            Some(f) => format!("TLS, {trust}; client certificate SHA-256 {f}"),
+            None => format!("TLS, {trust}"),
+        }
+    }
+}
+
+/// Reads and parses one certificate file of `[reader.tls]`, pushing a problem naming `key`
+/// and the file when it cannot be had.
+fn certificate_file(
+    c: &mut super::Check,
+    key: &str,
+    path: &Path,
+) -> Option<Vec<llrp::tls::CertificateDer<'static>>> {
+    let bytes = tls_file_bytes(c, key, path)?;
+    match certificates_from_pem_or_der(&bytes) {
+        Ok(v) => Some(v),
+        Err(e) => {
+            c.push(key, format!("{}: {e}", path.display()));
+            None
+        }
+    }
+}
+
+fn tls_file_bytes(c: &mut super::Check, key: &str, path: &Path) -> Option<Vec<u8>> {
+    match crate::bounded_read::read_capped(path, MAX_TLS_FILE_BYTES) {
+        Ok(Ok(b)) => Some(b),
+        Ok(Err(t)) => {
+            c.push(
+                key,
+                format!(
+                    "{}: {} bytes, larger than the limit of {MAX_TLS_FILE_BYTES} for a \
+                     certificate or key file",
+                    path.display(),
+                    t.size
+                ),
+            );
+            None
+        }
+        Err(e) => {
+            c.push(key, format!("{}: cannot read: {e}", path.display()));
+            None
+        }
+    }
+}
+
+impl ReaderTlsFile {
+    /// The client's TLS from this section alone (for commands that take the same settings as
+    /// options, not from a file): `Ok(None)` when disabled, else every problem found, each with
+    /// its `reader.tls.*` key.
+    ///
+    /// # Errors
+    /// The problems, as [`ReaderTlsFile`]'s validation reports them in a configuration.
+    pub fn build(
+        &self,
+        host: &str,
+        base_dir: &Path,
+    ) -> Result<Option<ReaderTls>, Vec<super::Problem>> {
+        let mut c = super::Check::default();
+        let tls = self.validate(&mut c, host, base_dir);
+        if c.problems.is_empty() {
+            Ok(tls)
+        } else {
+            Err(c.problems)
+        }
+    }
+
+    /// Checks the section and builds the client's TLS; `host` is the reader's host (the
+    /// default server name), `base_dir` resolves relative paths. `None` when disabled or when a
+    /// problem was pushed.
+    pub(crate) fn validate(
+        &self,
+        c: &mut super::Check,
+        host: &str,
+        base_dir: &Path,
+    ) -> Option<ReaderTls> {
+        if !self.enabled {
+            return None;
+        }
+        let before = c.problems.len();
+        let resolve = |p: &PathBuf| base_dir.join(p);
+        let trust_file = match (&self.pinned_certificate_file, &self.ca_file) {
+            (Some(p), None) => Some(TlsTrustFile::Pinned(resolve(p))),
+            (None, Some(p)) => Some(TlsTrustFile::Authorities(resolve(p))),
+            (None, None) => {
+                c.push(
+                    "reader.tls",
+                    "with enabled = true, give pinned_certificate_file (the reader's own \
+                     certificate) or ca_file (CAs that issued it)",
+                );
+                None
+            }
+            (Some(_), Some(_)) => {
+                c.push(
+                    "reader.tls.ca_file",
+                    "give pinned_certificate_file or ca_file, not both",
+                );
+                None
+            }
+        };
+        let trust = trust_file.as_ref().and_then(|t| match t {
+            TlsTrustFile::Pinned(p) => certificate_file(c, "reader.tls.pinned_certificate_file", p)
+                .map(ReaderTrust::Pinned),
+            TlsTrustFile::Authorities(p) => {
+                certificate_file(c, "reader.tls.ca_file", p).map(ReaderTrust::Authorities)
+            }
+        });
+        let effective_server_name = self.server_name.clone().unwrap_or_else(|| host.to_owned());
+        let name_known = self.server_name.is_some() || !host.is_empty();
+        if name_known && llrp::tls::ServerName::try_from(effective_server_name.clone()).is_err() {
+            let (key, what) = match &self.server_name {
+                Some(_) => ("reader.tls.server_name", "it"),
+                None => ("reader.tls.server_name", "the host of reader.address"),
+            };
+            c.push(
+                key,
+                format!(
+                    "{what} ({effective_server_name:?}) is not a DNS name or IP address a TLS \
+                     server name can be; set server_name"
+                ),
+            );
+        }
+        let identity = match (&self.client_certificate_file, &self.client_key_file) {
+            (None, None) => None,
+            (Some(_), None) => {
+                c.push(
+                    "reader.tls.client_key_file",
+                    "missing: client_certificate_file needs its private key",
+                );
+                None
+            }
+            (None, Some(_)) => {
+                c.push(
+                    "reader.tls.client_certificate_file",
+                    "missing: client_key_file needs its certificate",
+                );
+                None
+            }
+            (Some(cert), Some(key)) => {
+                let (cert, key) = (resolve(cert), resolve(key));
+                let chain = certificate_file(c, "reader.tls.client_certificate_file", &cert);
+                let pk = tls_file_bytes(c, "reader.tls.client_key_file", &key).and_then(|b| {
+                    private_key_from_pem(&b)
+                        .map_err(|e| {
+                            c.push(
+                                "reader.tls.client_key_file",
+                                format!("{}: {e}", key.display()),
+                            )
+                        })
+                        .ok()
+                });
+                match (chain, pk) {
+                    (Some(chain), Some(pk)) => Some((cert, key, ClientIdentity { chain, key: pk })),
+                    _ => None,
+                }
+            }
+        };
+        if c.problems.len() > before {
+            return None;
+        }
+        let (trust, trust_file) = (trust?, trust_file?);
+        let trusted_fingerprints = match &trust {
+            ReaderTrust::Pinned(v) | ReaderTrust::Authorities(v) => {
+                v.iter().map(|d| sha256_fingerprint(d)).collect()
+            }
+        };
+        let client_fingerprint = identity
+            .as_ref()
+            .and_then(|(_, _, id)| id.chain.first().map(|d| sha256_fingerprint(d)));
+        let client_files = identity.as_ref().map(|(c, k, _)| (c.clone(), k.clone()));
+        let settings = TlsClientSettings {
+            trust,
+            server_name: effective_server_name.clone(),
+            identity: identity.map(|(_, _, id)| id),
+        };
+        match settings.build() {
+            Ok(client) => Some(ReaderTls {
+                trust: trust_file,
+                server_name: self.server_name.clone(),
+                effective_server_name,
+                client_files,
+                trusted_fingerprints,
+                client_fingerprint,
+                client,
+            }),
+            Err(e) => {
+                let (key, files) = match &e {
+                    TlsSetupError::Identity(_) => (
+                        "reader.tls.client_key_file",
+                        client_files
+                            .as_ref()
+                            .map(|(c, k)| format!("{} and {}", k.display(), c.display())),
+                    ),
+                    TlsSetupError::Authority { .. } => {
+                        ("reader.tls.ca_file", Some(trust_file_name(&trust_file)))
+                    }
+                    TlsSetupError::ServerName { .. } => ("reader.tls.server_name", None),
+                    _ => ("reader.tls", Some(trust_file_name(&trust_file))),
+                };
+                match files {
+                    Some(f) => c.push(key, format!("{f}: {e}")),
+                    None => c.push(key, e.to_string()),
+                }
+                None
+            }
+        }
+    }
+}
+
+fn trust_file_name(t: &TlsTrustFile) -> String {
+    match t {
+        TlsTrustFile::Pinned(p) | TlsTrustFile::Authorities(p) => p.display().to_string(),
+    }
 }
 
 fn client_defaults() -> ClientConfig {
@@ -378,6 +708,10 @@ pub struct ReaderSettings {
     pub backoff_initial: Duration,
     /// Longest reconnection delay.
     pub backoff_max: Duration,
+    /// LLRP over TLS; `None`: plain TCP.
+    pub tls: Option<ReaderTls>,
+    /// `[reader.tls]` as written while `enabled = false` (kept so the effective file keeps it).
+    pub tls_disabled: Option<ReaderTlsFile>,
 }
 
 impl ReaderSettings {
@@ -401,6 +735,7 @@ impl ReaderSettings {
         c.reset_to_factory_defaults = self.reset_to_factory_defaults;
         c.backoff_initial = self.backoff_initial;
         c.backoff_max = self.backoff_max;
+        c.tls = self.tls.as_ref().map(|t| t.client.clone());
         c.inventory = InventorySettings {
             antennas: self.antennas.clone(),
             power_dbm: self.power_dbm,
@@ -468,15 +803,28 @@ impl ReaderSettings {
             backoff_initial_ms: duration_ms(self.backoff_initial),
             backoff_max_ms: duration_ms(self.backoff_max),
             antenna_power_dbm: antenna_keys(&self.antenna_power_dbm),
+            tls: match &self.tls {
+                Some(t) => Some(t.to_file()),
+                None => self.tls_disabled.clone(),
+            },
         }
     }
 }
 
-/// Splits `address` into host and port (see [`ReaderFile::address`]).
+/// Splits `address` into host and port (see [`ReaderFile::address`]); port 5084 when none is
+/// given.
 ///
 /// # Errors
 /// What is wrong with it, and what is allowed.
 pub fn parse_address(address: &str) -> Result<(String, u16), String> {
+    split_address(address).map(|(h, p)| (h, p.unwrap_or(DEFAULT_PORT)))
+}
+
+/// Splits `address` into host and the port it gives, if any.
+///
+/// # Errors
+/// What is wrong with it, and what is allowed.
+pub fn split_address(address: &str) -> Result<(String, Option<u16>), String> {
     let a = address.trim();
     let allowed = "expected a host name or IP address with an optional :port, e.g. \
                    \"192.0.2.10\", \"reader.local:5084\" or \"[2001:db8::1]:5084\"";
@@ -522,9 +870,9 @@ pub fn parse_address(address: &str) -> Result<(String, u16), String> {
         }
     }
     let port = match port {
-        None => DEFAULT_PORT,
+        None => None,
         Some(p) => match p.parse::<u16>() {
-            Ok(p) if p > 0 => p,
+            Ok(p) if p > 0 => Some(p),
             _ => return Err(format!("port {p:?} is not 1..=65535: {allowed}")),
         },
     };
@@ -534,14 +882,25 @@ pub fn parse_address(address: &str) -> Result<(String, u16), String> {
 impl ReaderFile {
     /// Checks every key, pushing problems; returns the settings built from what was valid
     /// (only used when there are no problems).
-    pub(crate) fn validate(&self, c: &mut Check) -> ReaderSettings {
-        let (host, port) = match parse_address(&self.address) {
-            Ok(hp) => hp,
+    pub(crate) fn validate(&self, c: &mut Check, base_dir: &Path) -> ReaderSettings {
+        let tls_on = self.tls.as_ref().is_some_and(|t| t.enabled);
+        let (host, port) = match split_address(&self.address) {
+            // Without a port, LLRP over TLS is on 5085 (LLRP 1.0.1 section 18.2.1).
+            Ok((h, p)) => (
+                h,
+                p.unwrap_or(if tls_on { LLRP_TLS_PORT } else { DEFAULT_PORT }),
+            ),
             Err(e) => {
                 c.push("reader.address", e);
                 (String::new(), DEFAULT_PORT)
             }
         };
+        // With a bad address there is no host to default the server name to: that check waits.
+        let tls = self
+            .tls
+            .as_ref()
+            .and_then(|t| t.validate(c, &host, base_dir));
+        let tls_disabled = self.tls.clone().filter(|t| !t.enabled);
         if self.antennas.is_empty() {
             c.push(
                 "reader.antennas",
@@ -655,6 +1014,8 @@ impl ReaderFile {
             keepalive_misses: self.keepalive_misses,
             backoff_initial: Duration::from_millis(self.backoff_initial_ms),
             backoff_max: Duration::from_millis(self.backoff_max_ms),
+            tls,
+            tls_disabled,
         }
     }
 }

@@ -919,13 +919,15 @@ fn schema_keys(v: &toml::Value, prefix: &str, out: &mut std::collections::BTreeS
 fn the_shipped_gantry_file_documents_every_key() {
     let d = calibrated_dir();
     std::fs::write(d.path().join("cal/cnn.onnx"), "x").unwrap();
+    super::tests_tls::write_reader_and_client_certificates(&d.path().join("cal"));
     // A configuration using every key, every kind and every calibration file.
     let text = format!(
-        "[reader]\naddress = \"x\"\nantennas = [1, 2]\npower_dbm = 31.0\nantenna_power_dbm = {{ 2 = 20.0 }}\nexpected_region = \"etsi\"\nhop_table_id = 2\n[camera]\n\
+        "[reader]\naddress = \"x\"\nantennas = [1, 2]\npower_dbm = 31.0\nantenna_power_dbm = {{ 2 = 20.0 }}\nexpected_region = \"etsi\"\nhop_table_id = 2\n{}[camera]\n\
          [[tasks]]\nkind = \"reads\"\nepcs = [\"ab\"]\n\
          [[tasks]]\nkind = \"mvo\"\ncalibration = {{ camera = \"cal/camera.yaml\", antennas = \"cal/antennas.toml\", phase_offsets = \"cal/phase.toml\" }}\nparams = {{ scale_min = 0.2, scale_max = 1.5 }}\n\
          [[tasks]]\nkind = \"orien3d\"\ncalibration = {{ orientation_model = \"cal/cnn.onnx\" }}\nparams = {{ arrays = [[\"0a0b\", \"0a0c\"]] }}\n\
-         [[tasks]]\nkind = \"focus\"\n{FOCUS_CAL}"
+         [[tasks]]\nkind = \"focus\"\n{FOCUS_CAL}",
+        super::tests_tls::TLS_SECTION
     );
     let c = parse_in(d.path(), &text).unwrap();
     let v: toml::Value = toml::from_str(&c.to_toml().unwrap()).unwrap();

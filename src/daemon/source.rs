@@ -92,6 +92,11 @@ pub async fn run_reader(
     clock: Arc<dyn llrp::clock::Clock>,
 ) {
     let (tx, mut rx) = mpsc::channel(64);
+    let transport = match &cfg.tls {
+        Some(t) => format!("LLRP over TLS (reader trusted by {})", t.trust()),
+        None => "plain LLRP over TCP (no authentication: docs/SECURITY.md)".to_owned(),
+    };
+    tracing::info!(reader = %cfg.addr, %transport, "connecting to the reader");
     let client = tokio::spawn(llrp::client::run(cfg, tx, stop, || None));
     let mut connected_once = false;
     while let Some(event) = rx.recv().await {
