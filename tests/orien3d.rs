@@ -366,3 +366,84 @@ fn an_orien3d_task_without_a_fitting_pattern_file_exits_78() {
         assert!(stderr.contains(expected), "{expected}: {stderr}");
     }
 }
+
+/// `tagsight calibrate orien3d` through the binary: an apart and a together session of the
+/// same scene and seed give a coupling file (φ_T, ε²ρ_T^Δ) that the task's `coupling` key
+/// loads; one made for another spacing is refused by check-config (exit 78, naming it).
+#[test]
+fn calibrate_orien3d_writes_a_coupling_file_the_task_loads() {
+    let dir = tempfile::tempdir().unwrap();
+    let (apart, together) = (dir.path().join("apart"), dir.path().join("together"));
+    let out = Command::new(BIN)
+        .args(["simulate", "orien3d", "--duration", "4"])
+        .args(["--set", "objects[0].array.coupled=false", "--out"])
+        .arg(&apart)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    simulate_orien3d(&together, "4");
+    let orien = dir.path().join("orien3d");
+    std::fs::create_dir_all(&orien).unwrap();
+    std::fs::copy(repo(PATTERNS), orien.join("e51_pair_4cm.patterns.json")).unwrap();
+    let coupling = orien.join("coupling.toml");
+    let out = Command::new(BIN)
+        .args(["calibrate", "orien3d", "--example", "--apart"])
+        .arg(&apart)
+        .arg("--together")
+        .arg(&together)
+        .arg("--config")
+        .arg(repo("config/orien3d.toml"))
+        .arg("--out")
+        .arg(&coupling)
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    let summary: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert!(summary["recordings"].as_u64().unwrap() >= 4, "{summary}");
+    let phi = summary["tag_phase_shift_rad"].as_f64().unwrap();
+    let rho = summary["modulation_factor"].as_f64().unwrap();
+    assert!((0.0..std::f64::consts::TAU).contains(&phi), "{summary}");
+    assert!(rho > 0.0 && rho.is_finite(), "{summary}");
+    // The task with the coupling key: accepted; the file for another spacing: refused.
+    let cfg = std::fs::read_to_string(repo("config/orien3d.toml"))
+        .unwrap()
+        .replace(
+            "patterns = \"orien3d/e51_pair_4cm.patterns.json\"",
+            "patterns = \"orien3d/e51_pair_4cm.patterns.json\"\ncoupling = \"orien3d/coupling.toml\"",
+        );
+    let path = dir.path().join("orien3d.toml");
+    std::fs::write(&path, &cfg).unwrap();
+    let check = || {
+        Command::new(BIN)
+            .arg("check-config")
+            .arg(&path)
+            .output()
+            .unwrap()
+    };
+    let ok = check();
+    assert_eq!(
+        ok.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&ok.stderr)
+    );
+    let text = std::fs::read_to_string(&coupling).unwrap();
+    assert!(text.contains("tag_spacing_m = 0.04"), "{text}");
+    std::fs::write(
+        &coupling,
+        text.replace("tag_spacing_m = 0.04", "tag_spacing_m = 0.05"),
+    )
+    .unwrap();
+    let bad = check();
+    let stderr = String::from_utf8_lossy(&bad.stderr);
+    assert_eq!(bad.status.code(), Some(78), "{stderr}");
+    assert!(
+        stderr.contains("coupling.toml") && stderr.contains("tag_spacing_m"),
+        "{stderr}"
+    );
+}

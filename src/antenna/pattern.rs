@@ -366,7 +366,7 @@ pub fn compute(spec: &PatternSpec, nec: &Nec2c) -> Result<PatternSet, PatternErr
     })
 }
 
-fn source(port: Port, v: f64) -> Excitation {
+pub(crate) fn source(port: Port, v: f64) -> Excitation {
     Excitation {
         tag: port.tag,
         segment: port.segment,
@@ -374,7 +374,7 @@ fn source(port: Port, v: f64) -> Excitation {
     }
 }
 
-fn chip_load(port: Port, z: Complex64) -> Load {
+pub(crate) fn chip_load(port: Port, z: Complex64) -> Load {
     Load {
         tag: port.tag,
         first_segment: port.segment,
@@ -386,7 +386,7 @@ fn chip_load(port: Port, z: Complex64) -> Load {
     }
 }
 
-fn solve(deck: &Deck, nec: &Nec2c, solutions: usize) -> Result<NecOutput, PatternError> {
+pub(crate) fn solve(deck: &Deck, nec: &Nec2c, solutions: usize) -> Result<NecOutput, PatternError> {
     let text = deck.to_nec()?;
     let out = output::parse(&nec.run(&text)?)?;
     if out.solutions.len() != solutions {
@@ -436,7 +436,7 @@ fn isolated_run(
 }
 
 /// The element pattern of a solution whose pattern `[0]` is the grid.
-fn element(
+pub(crate) fn element(
     s: &output::Solution,
     input: usize,
     grid: &PatternGrid,

@@ -15,8 +15,7 @@
 //! | RSSI from `|H|` with `P = η V²` | Eq. 3.3–3.4 | [`rssi_dbm_from_channel`], [`eta_watts`] |
 //! | multipath RSSI/phase as a ratio of channels | Eq. 3.19 (3.3, 3.5) | [`multipath_terms`] |
 //! | reported phase: sign reversal and π ambiguity (inverse of Eq. 3.6) | Eq. 3.6 | [`report`] |
-//! | two-tag mutual coupling, reflected path off the neighbour | Eq. 5.1–5.4, Table 5.1 | [`coupling_term`], [`coupled_backscatter_channel`] |
-//! | plane-wave coupling and the element's embedded pattern | Eq. 5.7–5.8, Sec. 5.4 | [`embedded_element_gain`] |
+//! | two-tag mutual coupling | NEC2 of the world's pair, not Eq. 5.1–5.7 | [`super::array_coupling`] |
 //!
 //! Eq. 3.2 (first order in the reflections), Eq. 3.14–3.18 (one dominant reflector and its
 //! small-z approximation) are *not* used here: the tests derive them from the product form and
@@ -175,11 +174,6 @@ pub const NOTES_REVISIT_MEDIAN_SHIFT_RAD: f64 = 0.04;
 
 /// Tag spacing of the thesis' two-tag array, m (thesis Sec. 5.7.2: "set to 4 cm").
 pub const THESIS_TAG_SPACING_M: f64 = 0.04;
-/// Scaled modulation factor `ε²ρ_T^Δ` measured at 3, 4, 5, 6 cm spacing (thesis Table 5.1,
-/// medians; 7 and 8 cm are "weakly trusted" and not given). 1.027 at 4 cm is the value the
-/// thesis adopts (Sec. 5.7.2).
-pub const THESIS_SCALED_MODULATION_FACTOR: [(f64, f64); 4] =
-    [(0.03, 1.341), (0.04, 1.027), (0.05, 0.866), (0.06, 0.775)];
 
 // ---------------------------------------------------------------------------------------------
 // Errors
@@ -814,6 +808,14 @@ fn circular_basis(boresight: &Vector3<f64>, prop: &Vector3<f64>) -> (Vector3<f64
     (x, prop.cross(&x))
 }
 
+/// The field `(x̂ + j·ŷ)/√2` the antenna sends along `prop` on its direct path (sense +1,
+/// [`circular_basis`]), world frame, this module's convention: what the array coupling of
+/// [`super::array_coupling`] projects a pattern on.
+pub fn direct_path_polarisation(antenna: &Antenna, prop: &Vector3<f64>) -> Vector3<Complex64> {
+    let (x, y) = circular_basis(&antenna.boresight, prop);
+    Vector3::from_fn(|i, _| Complex64::new(x[i], y[i]) * FRAC_1_SQRT_2)
+}
+
 /// Complex voltage the tag's port sees from a unit circularly polarised wave travelling
 /// along `prop` with sense `sense` (±1): `g_T·(E·â)`. For a single dipole `|E·â| = sin θ/√2`
 /// (the 3 dB circular-to-linear loss) and `arg = s·ψ`, ψ the dipole's roll about `prop`; a
@@ -1442,152 +1444,6 @@ pub fn report_with_model<R: Rng + ?Sized>(
 pub fn channel_visit_phase_offset_rad<R: Rng + ?Sized>(rng: &mut R) -> f64 {
     let z: f64 = rng.sample(StandardNormal);
     z * NOTES_REVISIT_MEDIAN_SHIFT_RAD / (0.674_489_75 * std::f64::consts::SQRT_2)
-}
-
-// ---------------------------------------------------------------------------------------------
-// Two-tag arrays: mutual coupling (thesis ch. 5)
-// ---------------------------------------------------------------------------------------------
-
-/// Coupling strength of a two-tag array.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct CouplingParams {
-    /// `ε²ρ_T^Δ`, the neighbour's scaled modulation factor (thesis Eq. 5.28, Table 5.1). With
-    /// gains as directivities (ε = 1 in the patterns, Sec. 5.4), Eq. 5.2's
-    /// `ρ^Δ g_T2 g_T12 g_T21 / g_T1` equals `ε²ρ^Δ · D_T2 D_T12 D_T21 / D_T1`.
-    pub scaled_modulation_factor: f64,
-}
-
-impl CouplingParams {
-    /// The thesis' 4 cm array: `ε²ρ^Δ = 1.027` (Sec. 5.7.2, Table 5.1).
-    pub fn thesis_4cm() -> Self {
-        Self {
-            scaled_modulation_factor: 1.027,
-        }
-    }
-
-    fn validate(&self) -> Result<f64, ChannelError> {
-        let s = finite(self.scaled_modulation_factor, "scaled_modulation_factor")?;
-        if s < 0.0 {
-            return Err(ChannelError::OutOfRange {
-                what: "scaled_modulation_factor",
-                value: s,
-            });
-        }
-        Ok(s)
-    }
-}
-
-/// `ε²ρ_T^Δ` for a tag spacing, m, linearly interpolated in thesis Table 5.1 (3–6 cm);
-/// `None` outside it (the thesis has no trusted value there).
-pub fn thesis_scaled_modulation_factor(spacing_m: f64) -> Option<f64> {
-    let t = THESIS_SCALED_MODULATION_FACTOR;
-    if !(spacing_m >= t[0].0 - 1e-12 && spacing_m <= t[3].0 + 1e-12) {
-        return None;
-    }
-    t.windows(2).find(|w| spacing_m <= w[1].0 + 1e-12).map(|w| {
-        let s = ((spacing_m - w[0].0) / (w[1].0 - w[0].0)).clamp(0.0, 1.0);
-        w[0].1 + s * (w[1].1 - w[0].1)
-    })
-}
-
-/// The reflected path off the neighbouring tag, `h^{ref}_{T1}` of thesis Eq. 5.2, for
-/// `responding` (T1) beside `neighbour` (T2) at distance D:
-/// `h = ε²ρ^Δ·(D_T2·D_T12·D_T21/D_T1)·d_T1/(d_T2 + D)·e^{j[2πf/c·(d_T2 + D − d_T1) + φ_T2]}`,
-/// with `D_T1`, `D_T2` the tags' voltage directivities toward the antenna, `D_T12`
-/// (`D_T21`) T1's (T2's) toward the other, `φ_T2` = [`tag_phase_rad`] of the neighbour, and the
-/// ch. 3 sign (`+j`; ch. 5's `e^{−J}` is the reported, sign-reversed channel). Note that in
-/// Eq. 5.2 the spacing enters only through `d/(d + D)` (and through `ρ^Δ`, Table 5.1), so the
-/// coupling vanishes only for `D ≫ d`.
-///
-/// # Errors
-/// Bad scene values; [`ChannelError::PatternNull`] if T1 has a null toward the antenna.
-pub fn coupling_term(
-    f_hz: f64,
-    antenna: &Antenna,
-    responding: &Tag,
-    neighbour: &Tag,
-    params: &CouplingParams,
-) -> Result<Complex64, ChannelError> {
-    let f_hz = frequency(f_hz)?;
-    antenna.validate()?;
-    let a1 = responding.validate()?;
-    let a2 = neighbour.validate()?;
-    let s = params.validate()?;
-    let (d1, u1) = segment(&antenna.position, &responding.position, "antenna-tag path")?;
-    let (d2, u2) = segment(
-        &antenna.position,
-        &neighbour.position,
-        "antenna-neighbour path",
-    )?;
-    let (spacing, u12) = segment(&responding.position, &neighbour.position, "tag spacing")?;
-    let g1 = voltage_directivity(responding, &a1, &u1);
-    if g1 < 1e-9 {
-        return Err(ChannelError::PatternNull);
-    }
-    let g2 = voltage_directivity(neighbour, &a2, &u2);
-    let g12 = voltage_directivity(responding, &a1, &u12);
-    let g21 = voltage_directivity(neighbour, &a2, &(-u12));
-    let amplitude = s * g2 * g12 * g21 / g1 * d1 / (d2 + spacing);
-    let phase = TAU * f_hz / SPEED_OF_LIGHT_MPS * (d2 + spacing - d1)
-        + tag_phase_rad(f_hz, &neighbour.electrical);
-    Ok(Complex64::from_polar(amplitude, phase))
-}
-
-/// Channel of `responding` in a two-tag array: [`backscatter_channel`] of the tag alone times
-/// `(1 + h^{ref})`, `h^{ref}` = [`coupling_term`] (thesis Eq. 5.1: `h^{dir}(1 + h^{ref} +
-/// h^{mul})`; our multipath sits inside the first factor, so the product differs from Eq. 5.1's
-/// sum by the cross term `h^{ref}·h^{mul}`). The neighbour is inventoried separately and does
-/// not modulate meanwhile (thesis Sec. 5.4).
-///
-/// # Errors
-/// As [`backscatter_channel`] and [`coupling_term`].
-pub fn coupled_backscatter_channel(
-    f_hz: f64,
-    antenna: &Antenna,
-    responding: &Tag,
-    neighbour: &Tag,
-    params: &CouplingParams,
-    reflectors: &[Reflector],
-    obstacles: &[Obstacle],
-) -> Result<Complex64, ChannelError> {
-    let h = backscatter_channel(f_hz, antenna, responding, reflectors, obstacles)?;
-    Ok(h * (1.0 + coupling_term(f_hz, antenna, responding, neighbour, params)?))
-}
-
-/// Embedded (in-array) voltage gain of `responding` toward a distant reader in direction
-/// `toward_reader` (plane wave, `D ≪ d`: thesis Eq. 5.7–5.8): `sqrt(|g_T1² + g_T1·X|)`, the
-/// one-way equivalent of Eq. 5.3's `g_T1²·Γ_T1`, where
-/// `X = ε²ρ^Δ·D_T12·D_T21·D_T2·e^{j[2πf/c·D(1 − cos α cos β) + φ_T2]}` and
-/// `D cos α cos β = (p_T2 − p_T1)·û`. It is the element pattern the thesis simulates in Sec.
-/// 5.4, mirror-symmetric between the two elements.
-///
-/// # Errors
-/// Bad scene values; tags closer than [`MIN_SEGMENT_M`].
-pub fn embedded_element_gain(
-    f_hz: f64,
-    responding: &Tag,
-    neighbour: &Tag,
-    params: &CouplingParams,
-    toward_reader: &Unit<Vector3<f64>>,
-) -> Result<f64, ChannelError> {
-    let f_hz = frequency(f_hz)?;
-    let a1 = responding.validate()?;
-    let a2 = neighbour.validate()?;
-    let s = params.validate()?;
-    let u = unit(toward_reader, "toward_reader")?;
-    let (spacing, u12) = segment(&responding.position, &neighbour.position, "tag spacing")?;
-    let g1 = voltage_directivity(responding, &a1, &u);
-    let g2 = voltage_directivity(neighbour, &a2, &u);
-    let g12 = voltage_directivity(responding, &a1, &u12);
-    let g21 = voltage_directivity(neighbour, &a2, &(-u12));
-    let path_difference = spacing - (neighbour.position - responding.position).dot(&u);
-    let x = Complex64::from_polar(
-        s * g12 * g21 * g2,
-        TAU * f_hz / SPEED_OF_LIGHT_MPS * path_difference
-            + tag_phase_rad(f_hz, &neighbour.electrical),
-    );
-    Ok((g1 * (g1 + x)).norm().sqrt())
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -2292,10 +2148,6 @@ mod tests {
         )
         .is_err());
         assert!(report(0.0, f64::NAN, 0.0, F, ReaderMode::MaxThroughput, &mut rng).is_err());
-        let neighbour = h47(0.0, 0.0, 1.0);
-        assert!(
-            coupling_term(F, &antenna, &tag, &neighbour, &CouplingParams::thesis_4cm()).is_err()
-        );
         // A non-normalised boresight from a scene file is re-normalised, not trusted.
         let long = Antenna {
             boresight: Unit::new_unchecked(Vector3::new(0.0, 0.0, 5.0)),
@@ -2597,115 +2449,5 @@ mod tests {
             })
             .collect();
         assert!((median(d) - NOTES_REVISIT_MEDIAN_SHIFT_RAD).abs() < 0.002);
-    }
-
-    // --- two-tag arrays (thesis ch. 5) ---------------------------------------------------------
-
-    fn e51(x: f64, z: f64) -> Tag {
-        let mut t = Tag::single_dipole(Point3::new(x, 0.0, z), Vector3::y_axis());
-        t.electrical.gain_dbi = 10.0 * 1.5f64.log10(); // short dipole: D = 1.5
-        t
-    }
-
-    /// Hand computation, Eq. 5.2 at 4 cm: T1 = (−2, 0, 100) cm, T2 = (+2, 0, 100) cm, dipoles
-    /// along y, antenna at the origin. Both tags see the antenna and each other broadside
-    /// (sin θ = 1), so `D_T2/D_T1 = 1`, `D_T12·D_T21 = 1.5`; d_T1 = d_T2 = √1.0004 = 1.000200 m.
-    /// U = 1.027·1.5·1.000200/(1.000200 + 0.04) = 1.540500·0.961546 = 1.481261;
-    /// V = 2π·0.04/0.325640 + π = 0.771789 + 3.141593 = 3.913382 rad (φ_T2 = π at 920.625 MHz);
-    /// h_ref = U·e^{jV} = 1.481261·(−0.716665 − 0.697418j) = −1.061561 − 1.033065j;
-    /// 1 + h_ref: Γ = |·| = 1.034898 (+0.30 dB of RSSI), Θ = −1.630316 rad.
-    #[test]
-    fn coupling_term_matches_a_hand_computed_value_at_4_cm() {
-        let antenna = thesis_antenna();
-        let (t1, t2) = (e51(-0.02, 1.0), e51(0.02, 1.0));
-        let h = coupling_term(F, &antenna, &t1, &t2, &CouplingParams::thesis_4cm()).unwrap();
-        assert!(
-            (h - Complex64::new(-1.061561, -1.033065)).norm() < 3e-6,
-            "{h}"
-        );
-        let one = 1.0 + h;
-        assert!((one.norm() - 1.034898).abs() < 3e-6 && (one.arg() + 1.630316).abs() < 3e-6);
-        let alone = backscatter_channel(F, &antenna, &t1, &[], &[]).unwrap();
-        let coupled = coupled_backscatter_channel(
-            F,
-            &antenna,
-            &t1,
-            &t2,
-            &CouplingParams::thesis_4cm(),
-            &[],
-            &[],
-        )
-        .unwrap();
-        assert!((coupled / alone - one).norm() < 1e-12);
-    }
-
-    #[test]
-    fn coupling_vanishes_as_the_spacing_grows() {
-        let antenna = thesis_antenna();
-        let t1 = e51(0.0, 1.0);
-        let params = CouplingParams::thesis_4cm();
-        let mut last = f64::INFINITY;
-        for spacing in [0.04, 0.16, 1.0, 10.0, 100.0, 1e4] {
-            let t2 = e51(spacing, 1.0);
-            let h = coupling_term(F, &antenna, &t1, &t2, &params)
-                .unwrap()
-                .norm();
-            let d2 = (1.0 + spacing * spacing).sqrt();
-            // Eq. 5.2's only spacing dependence (ρ fixed): |h| ∝ d_T1/(d_T2 + D) · D_T2 (the
-            // neighbour leaves the antenna's broadside as it moves away: sin θ = 1 still).
-            assert!((h - 1.027 * 1.5 * 1.0 / (d2 + spacing)).abs() < 1e-9);
-            assert!(h < last);
-            last = h;
-            if spacing == 0.16 {
-                println!("Eq. 5.2 at 16 cm: |h_ref| = {h:.3} (λ/2, where Sec. 3.3.2 says coupling is gone)");
-            }
-        }
-        assert!(last < 1e-4);
-        // No neighbour strength, no coupling.
-        let none = CouplingParams {
-            scaled_modulation_factor: 0.0,
-        };
-        assert_eq!(
-            coupling_term(F, &antenna, &t1, &e51(0.04, 1.0), &none)
-                .unwrap()
-                .norm(),
-            0.0
-        );
-        assert_eq!(thesis_scaled_modulation_factor(0.04), Some(1.027));
-        assert!((thesis_scaled_modulation_factor(0.045).unwrap() - 0.9465).abs() < 1e-12);
-        assert_eq!(thesis_scaled_modulation_factor(0.08), None);
-    }
-
-    #[test]
-    fn embedded_element_patterns_are_mirror_images_and_agree_with_eq_5_2_far_away() {
-        let params = CouplingParams::thesis_4cm();
-        let (t1, t2) = (e51(-0.02, 0.0), e51(0.02, 0.0));
-        let alone = tag_voltage_directivity(&t1, &Vector3::z()).unwrap();
-        let mut changed = 0;
-        for (theta, phi) in [(0.0, 0.0), (0.5, 0.2), (1.0, -1.0), (1.4, 2.5), (0.8, 3.0)] {
-            let u = Vector3::new(
-                f64::sin(theta) * f64::cos(phi),
-                f64::sin(theta) * f64::sin(phi),
-                f64::cos(theta),
-            );
-            let mirrored = Vector3::new(-u.x, u.y, u.z);
-            let g1 = embedded_element_gain(F, &t1, &t2, &params, &Unit::new_normalize(u)).unwrap();
-            let g2 = embedded_element_gain(F, &t2, &t1, &params, &Unit::new_normalize(mirrored))
-                .unwrap();
-            assert!(
-                (g1 - g2).abs() < 1e-12,
-                "thesis Sec. 5.4: mirror-symmetric patterns"
-            );
-            if (g1 / (alone * (t1.orientation.cross(&u)).norm()) - 1.0).abs() > 0.01 {
-                changed += 1;
-            }
-            // A distant reader in direction u: g_eff² = g_T1²·|1 + h_ref| of Eq. 5.2.
-            let antenna = Antenna::thesis(Point3::from(u * 1e4), Unit::new_normalize(-u));
-            let h = coupling_term(F, &antenna, &t1, &t2, &params).unwrap();
-            let g = tag_voltage_directivity(&t1, &u).unwrap();
-            // (Eq. 5.2 keeps d_T1/(d_T2 + D) = 1 − 4e-6 here, Eq. 5.7 drops it.)
-            assert!((g * g * (1.0 + h).norm() / (g1 * g1) - 1.0).abs() < 1e-4);
-        }
-        assert!(changed >= 4, "coupling changes the element pattern");
     }
 }

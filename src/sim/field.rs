@@ -31,9 +31,22 @@ pub struct RfTag {
     pub velocity: Vector3<f64>,
     /// Whether the tag exists at this instant (objects enter and leave the belt).
     pub present: bool,
-    /// The other tag of its two-tag array (thesis ch. 5), whose mutual coupling (Eq. 5.2)
-    /// changes this tag's channel.
+    /// The other tag of its two-tag array (thesis ch. 5), whose mutual coupling changes this
+    /// tag's channel, and the coupling ([`TagCoupling`]).
     pub neighbour: Option<usize>,
+    /// How the neighbour changes this tag's channel (with `neighbour`).
+    pub coupling: Option<TagCoupling>,
+}
+
+/// A tag's place in its array's coupling ([`super::array_coupling`]).
+#[derive(Debug, Clone)]
+pub struct TagCoupling {
+    /// The array's NEC2 terms.
+    pub array: std::sync::Arc<super::array_coupling::ArrayCoupling>,
+    /// 0 for the array's first tag (at −D/2 on its x), 1 for the second.
+    pub index: usize,
+    /// Array-to-world rotation (x from the first tag to the second, y along the dipoles).
+    pub array_to_world: nalgebra::UnitQuaternion<f64>,
 }
 
 /// The RF world at one instant.
@@ -205,9 +218,9 @@ impl<W: RfWorld> SimField<W> {
 }
 
 /// The link budget of one (antenna, tag) pair in `snap` at `f_hz`, if the model accepts it.
-/// A tag of a two-tag array has its backscatter channel multiplied by `1 + h_ref`, the mutual
-/// coupling term of thesis Eq. 5.2 (spacing-dependent strength from thesis Table 5.1), and its
-/// RSSI and readability re-derived from the coupled channel.
+/// A tag of a two-tag array has its backscatter channel multiplied by its array's coupling
+/// factor toward the antenna ([`super::array_coupling`]: the world's own NEC2 run of the pair,
+/// not the thesis' Eq. 5.2), and its RSSI and readability re-derived from the coupled channel.
 fn budget(
     snap: &RfSnapshot,
     reader: &SimReader,
@@ -227,29 +240,33 @@ fn budget(
         &snap.obstacles,
         reader.sensitivity_dbm,
     );
-    let neighbour = t
+    let neighbour_present = t
         .neighbour
         .and_then(|n| snap.tags.get(n))
-        .filter(|n| n.present);
-    let (Some(n), Ok(b)) = (neighbour, &b) else {
+        .is_some_and(|n| n.present);
+    let (Some(c), true, Ok(b)) = (&t.coupling, neighbour_present, &b) else {
         return Some(b);
     };
     let mut b = *b;
-    let spacing = (n.tag.position - t.tag.position).norm();
-    let params = channel::thesis_scaled_modulation_factor(spacing)
-        .map(|s| channel::CouplingParams {
-            scaled_modulation_factor: s,
-        })
-        .unwrap_or_else(channel::CouplingParams::thesis_4cm);
-    Some(
-        channel::coupling_term(f_hz, a, &t.tag, &n.tag, &params).map(|h_ref| {
-            b.channel *= 1.0 + h_ref;
-            b.rssi_dbm = channel::rssi_dbm_from_channel(b.channel, f_hz, reader.tx_power_dbm);
-            b.reader_hears_tag = b.rssi_dbm >= reader.sensitivity_dbm;
-            b.readable = b.tag_powered && b.reader_hears_tag;
-            b
-        }),
-    )
+    let Some(toward) = (a.position - t.tag.position).try_normalize(1e-12) else {
+        return Some(Ok(b));
+    };
+    let to_array = c.array_to_world.inverse();
+    let pol = channel::direct_path_polarisation(a, &(-toward));
+    let pol_array = Vector3::from_fn(|i, _| {
+        let re = to_array * pol.map(|z| z.re);
+        let im = to_array * pol.map(|z| z.im);
+        num_complex::Complex64::new(re[i], im[i])
+    });
+    let factor = c
+        .array
+        .channel_factor(c.index, &(to_array * toward), &pol_array)
+        .unwrap_or(num_complex::Complex64::new(1.0, 0.0));
+    b.channel *= factor;
+    b.rssi_dbm = channel::rssi_dbm_from_channel(b.channel, f_hz, reader.tx_power_dbm);
+    b.reader_hears_tag = b.rssi_dbm >= reader.sensitivity_dbm;
+    b.readable = b.tag_powered && b.reader_hears_tag;
+    Some(Ok(b))
 }
 
 impl<W: RfWorld> TagField for SimField<W> {
@@ -357,6 +374,7 @@ mod tests {
                 velocity: Vector3::zeros(),
                 present: true,
                 neighbour: None,
+                coupling: None,
             };
             RfSnapshot {
                 antennas,
@@ -458,52 +476,68 @@ mod coupling_tests {
     use super::*;
     use nalgebra::{Point3, Unit};
 
-    /// Two single-dipole tags 4 cm apart, 1 m below antenna 1, dipoles along y.
-    fn snapshot(coupled: bool) -> RfSnapshot {
+    /// Two single-dipole tags 4 cm apart, 1 m below antenna 1, dipoles along y, coupled
+    /// through `coupling` when given (the array frame is the world's).
+    fn snapshot_with(
+        coupling: Option<std::sync::Arc<super::super::array_coupling::ArrayCoupling>>,
+    ) -> RfSnapshot {
         let down = Unit::new_normalize(Vector3::new(0.0, 0.0, -1.0));
         let mut antennas = BTreeMap::new();
         antennas.insert(1, Antenna::thesis(Point3::new(0.0, 0.0, 1.0), down));
         let y = Unit::new_normalize(Vector3::y());
-        let tag = |x: f64, n: usize| RfTag {
+        let tag = |x: f64, n: usize, index: usize| RfTag {
             epc: vec![n as u8],
             tag: Tag::single_dipole(Point3::new(x, 0.0, 0.0), y),
             velocity: Vector3::zeros(),
             present: true,
-            neighbour: coupled.then_some(n),
+            neighbour: coupling.is_some().then_some(n),
+            coupling: coupling.clone().map(|array| TagCoupling {
+                array,
+                index,
+                array_to_world: nalgebra::UnitQuaternion::identity(),
+            }),
         };
         RfSnapshot {
             antennas,
-            tags: vec![tag(-0.02, 1), tag(0.02, 0)],
+            tags: vec![tag(-0.02, 1, 0), tag(0.02, 0, 1)],
             ..RfSnapshot::default()
         }
     }
 
     #[test]
-    fn a_two_tag_array_changes_each_tags_rssi_by_the_coupling_term() {
+    fn a_two_tag_array_changes_each_tags_channel_by_its_coupling_factor() {
+        use super::super::array_coupling::{compute, world_pair};
+        let nec = crate::antenna::run::Nec2c::default();
+        if let Err(e) = nec.version() {
+            eprintln!("skipped: {e}");
+            return;
+        }
         let r = SimReader::default();
         let f = 920.625e6;
-        let alone = budget(&snapshot(false), &r, 0, 1, f).unwrap().unwrap();
-        let paired = budget(&snapshot(true), &r, 0, 1, f).unwrap().unwrap();
-        let snap = snapshot(true);
-        let a = &snap.antennas[&1];
-        let h_ref = channel::coupling_term(
+        let pair = world_pair(
+            &crate::antenna::geometry::MeanderDipole::e51_like(),
+            0.04,
             f,
-            a,
-            &snap.tags[0].tag,
-            &snap.tags[1].tag,
-            &channel::CouplingParams::thesis_4cm(),
+            1,
+            &nec,
         )
         .unwrap();
-        // |H_coupled| = |H| · |1 + h_ref|: RSSI moves by 20·log10|1 + h_ref| dB.
-        let expected = alone.rssi_dbm + 20.0 * (1.0 + h_ref).norm().log10();
+        let c = std::sync::Arc::new(compute(&pair, &nec).unwrap());
+        let alone = budget(&snapshot_with(None), &r, 0, 1, f).unwrap().unwrap();
+        let snap = snapshot_with(Some(c.clone()));
+        let paired = budget(&snap, &r, 0, 1, f).unwrap().unwrap();
+        // Tag 1 at (−2, 0, 0) cm sees the antenna at (0, 0, 1) m: the factor toward it, for
+        // the antenna's circular field travelling down.
+        let a = &snap.antennas[&1];
+        let toward = (a.position - snap.tags[0].tag.position).normalize();
+        let pol = channel::direct_path_polarisation(a, &(-toward));
+        let factor = c.channel_factor(0, &toward, &pol).unwrap();
+        assert!((paired.channel - alone.channel * factor).norm() < 1e-12 * alone.channel.norm());
+        let expected = alone.rssi_dbm + 20.0 * factor.norm().log10();
+        assert!((paired.rssi_dbm - expected).abs() < 1e-9);
         assert!(
-            (paired.rssi_dbm - expected).abs() < 1e-9,
-            "{} vs {expected}",
-            paired.rssi_dbm
-        );
-        assert!(
-            (paired.rssi_dbm - alone.rssi_dbm).abs() > 0.1,
-            "coupling has an effect"
+            (factor - 1.0).norm() > 0.05,
+            "coupling has an effect: {factor}"
         );
     }
 
@@ -520,12 +554,12 @@ mod coupling_tests {
         };
         let r = SimReader::default();
         let f = 920.625e6;
-        let bare = snapshot(false);
-        let mut walled = snapshot(false);
+        let bare = snapshot_with(None);
+        let mut walled = snapshot_with(None);
         walled.walls.push(wall);
         // By hand: A = (0,0,1), T = (-0.02,0,0), heights above the plane 0.5 and 0.52: the
         // bounce is at z = 1 - 1·0.5/1.02 on the plane x = 0.5.
-        let mut explicit = snapshot(false);
+        let mut explicit = snapshot_with(None);
         explicit.reflectors.push(Reflector {
             position: Point3::new(0.5, 0.0, 1.0 - 0.5 / 1.02),
             mu: 0.45,

@@ -23,6 +23,7 @@
 //! - [`render`]: a [`world::WorldSnapshot`] drawn with OpenCV as the camera sees it.
 //! - [`video`]: MJPG AVI + `frames.csv` writer and reader, PNG snapshots.
 
+pub mod array_coupling;
 pub mod avi;
 pub mod camera;
 pub mod channel;

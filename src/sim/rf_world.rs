@@ -2,12 +2,14 @@
 //! antennas, tags, reflectors and obstacles of the channel model ([`super::channel`]).
 
 use std::collections::BTreeMap;
+use std::sync::Arc;
 
 use nalgebra::{Isometry3, Point3, Translation3, Unit, UnitQuaternion, Vector3};
 
+use super::array_coupling::{self, ArrayCoupling};
 use super::channel::{self, Antenna, AntennaPort, Obstacle, PlanarReflector, Reflector, Tag};
 use super::clutter;
-use super::field::{RfSnapshot, RfTag, RfWorld};
+use super::field::{RfSnapshot, RfTag, RfWorld, TagCoupling};
 use super::scene::{Scene, TagKind};
 
 /// A scene, queried by the simulated reader.
@@ -22,6 +24,41 @@ pub struct SceneRf {
     /// The scene's point reflectors followed by its room clutter ([`clutter`]); static, so
     /// drawn once.
     reflectors: Vec<Reflector>,
+    /// Each two-tag array's coupling (scene order of arrays), from the world's own NEC2 run
+    /// ([`super::array_coupling`]); `None` for an array read apart.
+    couplings: Vec<Option<Arc<ArrayCoupling>>>,
+}
+
+/// Why a scene's RF side could not be built.
+#[derive(Debug, thiserror::Error)]
+pub enum SceneRfError {
+    /// An array's coupling could not be computed.
+    #[error("two-tag array of object {object}: coupling from NEC2: {source}")]
+    Coupling {
+        /// The object carrying it.
+        object: u32,
+        /// Why.
+        source: crate::antenna::pattern::PatternError,
+    },
+    /// An array of tags the coupling has no wire model for.
+    #[error("two-tag array of object {object}: kind {kind:?}: the simulator models the coupling of single-dipole tags only")]
+    Kind {
+        /// The object carrying it.
+        object: u32,
+        /// Its tag kind.
+        kind: TagKind,
+    },
+}
+
+/// The frequency an array's coupling is computed at: the fixed one, or the middle of the
+/// region's band (China 920.625–924.375 MHz, FCC 902.75–927.25 MHz; R420 notes). Across a band
+/// the coupling changes by ~kD·Δf/f, 0.02 rad at 4 cm over 26 MHz.
+fn coupling_frequency_hz(scene: &Scene) -> f64 {
+    match scene.reader.region {
+        super::scene::Region::Fixed => scene.reader.fixed_frequency_hz.unwrap_or(922.5e6),
+        super::scene::Region::China => 922.5e6,
+        super::scene::Region::Fcc => 915.0e6,
+    }
 }
 
 /// Interval at which antenna and tag positions are sampled for the clutter's keep-out, s.
@@ -55,8 +92,13 @@ fn unit(v: Vector3<f64>, fallback: Vector3<f64>) -> Unit<Vector3<f64>> {
 }
 
 impl SceneRf {
-    /// The RF view of `scene`.
-    pub fn new(scene: Scene) -> Self {
+    /// The RF view of `scene`; each coupled two-tag array's coupling computed with `nec`
+    /// (its manufacturing spread drawn from the scene's seed and the array's place).
+    ///
+    /// # Errors
+    /// An array's coupling cannot be computed (NEC2 missing or failing, a tag kind without a
+    /// wire model).
+    pub fn new(scene: Scene, nec: &crate::antenna::run::Nec2c) -> Result<Self, SceneRfError> {
         let epcs = scene
             .state_at(0.0)
             .tags
@@ -91,13 +133,50 @@ impl SceneRf {
                 &occupied_points(&scene),
             ));
         }
-        Self {
+        let mut couplings = Vec::new();
+        for (i, arr) in scene.state_at(0.0).arrays.iter().enumerate() {
+            if !arr.coupled {
+                couplings.push(None);
+                continue;
+            }
+            let kind = scene
+                .objects
+                .iter()
+                .find(|o| o.id == arr.object_id)
+                .and_then(|o| o.array.as_ref())
+                .map(|a| (a.kind, a.spacing_m));
+            let (kind, spacing) = kind.unwrap_or((TagKind::SingleDipole, 0.04));
+            if kind != TagKind::SingleDipole {
+                return Err(SceneRfError::Kind {
+                    object: arr.object_id,
+                    kind,
+                });
+            }
+            let err = |source| SceneRfError::Coupling {
+                object: arr.object_id,
+                source,
+            };
+            let seed = scene.seed ^ (0x5EED_0A77_0000_0000 + i as u64);
+            let pair = array_coupling::world_pair(
+                &crate::antenna::geometry::MeanderDipole::e51_like(),
+                spacing,
+                coupling_frequency_hz(&scene),
+                seed,
+                nec,
+            )
+            .map_err(err)?;
+            couplings.push(Some(Arc::new(
+                array_coupling::compute(&pair, nec).map_err(err)?,
+            )));
+        }
+        Ok(Self {
             scene,
             epcs,
             walls,
             patterns,
             reflectors,
-        }
+            couplings,
+        })
     }
 }
 
@@ -156,12 +235,16 @@ impl RfWorld for SceneRf {
                     velocity: t.velocity_mps,
                     present: t.present,
                     neighbour: None,
+                    coupling: None,
                 }
             })
             .collect::<Vec<_>>();
         // Two-tag arrays: each tag couples with the other (thesis Eq. 5.2), unless the scene
         // reads them apart (a non-coupling calibration recording, Sec. 5.5).
-        for arr in state.arrays.iter().filter(|a| a.coupled) {
+        for (arr, coupling) in state.arrays.iter().zip(&self.couplings) {
+            let Some(coupling) = coupling.as_ref().filter(|_| arr.coupled) else {
+                continue;
+            };
             let find = |epc: &str| {
                 state
                     .tags
@@ -169,11 +252,15 @@ impl RfWorld for SceneRf {
                     .position(|t| t.epc.eq_ignore_ascii_case(epc))
             };
             if let (Some(i), Some(j)) = (find(&arr.epcs[0]), find(&arr.epcs[1])) {
-                if let Some(t) = tags.get_mut(i) {
-                    t.neighbour = Some(j);
-                }
-                if let Some(t) = tags.get_mut(j) {
-                    t.neighbour = Some(i);
+                for (me, other, index) in [(i, j, 0), (j, i, 1)] {
+                    if let Some(t) = tags.get_mut(me) {
+                        t.neighbour = Some(other);
+                        t.coupling = Some(TagCoupling {
+                            array: Arc::clone(coupling),
+                            index,
+                            array_to_world: arr.pose.rotation,
+                        });
+                    }
                 }
             }
         }

@@ -205,7 +205,9 @@ pub async fn simulate_with_overrides(
         ),
         ..SimReader::default()
     };
-    let field = SimField::new(SceneRf::new(scene.clone()), reader, start_us, scene.seed);
+    let rf = SceneRf::new(scene.clone(), &crate::antenna::run::Nec2c::default())
+        .map_err(|e| SimError::Scene(e.to_string()))?;
+    let field = SimField::new(rf, reader, start_us, scene.seed);
     let cfg = EmulatorConfig {
         region: region(&scene)?,
         antennas: scene
