@@ -477,6 +477,21 @@ pub struct Orien3dParamsFile {
     /// `window_s`: reads of one array combined into one fingerprint, seconds, > 0 and <= 60
     /// (default 1: assumed).
     pub window_s: f64,
+    /// `model`: the pair model the estimators compare a fingerprint with: `"thesis"` (Eq.
+    /// 5.7, default) or `"full-wave"` (ours: the pattern file's full-wave embedded patterns,
+    /// [`crate::fusion::orien3d::model::full_wave_delta_h`]).
+    pub model: Orien3dModel,
+}
+
+/// The pair model of an orien3d task.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Orien3dModel {
+    /// Eq. 5.7 (the thesis).
+    #[default]
+    Thesis,
+    /// Ours: Δh from the full-wave embedded patterns.
+    FullWave,
 }
 
 impl Default for Orien3dParamsFile {
@@ -488,6 +503,7 @@ impl Default for Orien3dParamsFile {
             tag_phase_shift_rad: std::f64::consts::PI,
             angle_step_deg: 4.0,
             window_s: 1.0,
+            model: Orien3dModel::Thesis,
         }
     }
 }
@@ -507,6 +523,8 @@ pub struct Orien3dParams {
     pub angle_step_deg: f64,
     /// Fingerprint window, seconds.
     pub window_s: f64,
+    /// The pair model.
+    pub model: Orien3dModel,
 }
 
 /// A hex EPC prefix, lower case: selects every EPC whose hex starts with it.
@@ -700,6 +718,7 @@ impl Task {
                     tag_phase_shift_rad: p.tag_phase_shift_rad,
                     angle_step_deg: p.angle_step_deg,
                     window_s: p.window_s,
+                    model: p.model,
                 })),
             ),
         };
@@ -1269,6 +1288,7 @@ fn validate_orien3d(
         tag_phase_shift_rad: p.tag_phase_shift_rad,
         angle_step_deg: p.angle_step_deg,
         window_s: p.window_s,
+        model: p.model,
     }
 }
 

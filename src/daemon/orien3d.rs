@@ -186,11 +186,16 @@ impl Orien3dSetup {
                 }
             }
         };
-        let model = PairModel::from_pattern_set(
-            &set,
-            coupling.modulation_factor,
-            coupling.tag_phase_shift_rad,
-        )
+        let model = match params.model {
+            crate::config::task::Orien3dModel::Thesis => PairModel::from_pattern_set(
+                &set,
+                coupling.modulation_factor,
+                coupling.tag_phase_shift_rad,
+            ),
+            crate::config::task::Orien3dModel::FullWave => {
+                PairModel::full_wave_from_pattern_set(&set)
+            }
+        }
         .map_err(|source| Orien3dTaskError::Model {
             path: path.clone(),
             source,

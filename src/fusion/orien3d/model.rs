@@ -299,6 +299,60 @@ pub struct PairModel {
     gain: [Vec<f64>; 2],
     /// The coupling constants.
     pub coupling: Coupling,
+    /// Ours, not the thesis': `Δh_{T1,T2}` per cell from the pair's full-wave embedded
+    /// patterns ([`full_wave_delta_h`]); when present it replaces Eq. 5.7 (`h^ref` = 0).
+    full_wave: Option<Vec<Complex64>>,
+}
+
+/// Ours, not the thesis': the ratio of the two tags' modulated backscatter from the pair's
+/// embedded element patterns (NEC2: each tag excited, the other terminated in its chip), by
+/// reciprocity: `Δh = (E₁·ê)² P₁ / ((E₂·ê)² P₂)`, `P_i = Z_i/(Z_i + z_chip)` (the chip's
+/// reflecting state a short), `E_i` the far field per volt at tag i's feed referred to the
+/// array centre (so the path difference of Eq. 5.8 is in it), `ê` the conjugate (NEC's
+/// `e^{jωt}` convention, the one Eq. 5.7 is written in) of a circular field arriving from
+/// (α, β). It is what Eq. 5.7 approximates with one reflected path and the patterns' moduli;
+/// with the tags far apart it is Eq. 5.7's `Δh^dir` (tested). `None` at a null of tag 2.
+pub fn full_wave_delta_h(
+    terms: &crate::antenna::pattern::PairTerms,
+    a: usize,
+    e: usize,
+    azimuth_deg: f64,
+    elevation_deg: f64,
+) -> Option<Complex64> {
+    use nalgebra::Vector3;
+    let (th, ph) = (
+        (90.0 - elevation_deg).to_radians(),
+        azimuth_deg.to_radians(),
+    );
+    let t_hat = Vector3::new(th.cos() * ph.cos(), th.cos() * ph.sin(), -th.sin());
+    let p_hat = Vector3::new(-ph.sin(), ph.cos(), 0.0);
+    let u = Vector3::new(th.sin() * ph.cos(), th.sin() * ph.sin(), th.cos());
+    // The circular field's basis: the dipole axis (y) across the line of sight, else x.
+    let reference = [Vector3::y(), Vector3::x()]
+        .into_iter()
+        .map(|r| r - r.dot(&u) * u)
+        .find(|r| r.norm() > 1e-6)?
+        .normalize();
+    let prop = -u;
+    let yb = prop.cross(&reference);
+    let e_hat: [Complex64; 3] =
+        [0, 1, 2].map(|c| Complex64::new(reference[c], -yb[c]) * std::f64::consts::FRAC_1_SQRT_2);
+    let z_chip: Complex64 = terms.chip_impedance.into();
+    let delta = |i: usize| -> Option<Complex64> {
+        let el = &terms.elements[i];
+        let (et, ep) = (
+            el.e_theta.get(a)?.get(e)?.to_complex(),
+            el.e_phi.get(a)?.get(e)?.to_complex(),
+        );
+        let f: Complex64 = (0..3)
+            .map(|c| (et * t_hat[c] + ep * p_hat[c]) * e_hat[c])
+            .sum();
+        let z: Complex64 = el.input_impedance.into();
+        Some(f * f * z / (z + z_chip))
+    };
+    let (d1, d2) = (delta(0)?, delta(1)?);
+    let r = d1 / d2;
+    (d2.norm() > 0.0 && r.is_finite()).then_some(r)
 }
 
 /// Smallest voltage gain used (a pattern null would divide by zero in Eq. 5.7), −60 dBi.
@@ -356,7 +410,33 @@ impl PairModel {
                 mutual_directivity: d12 * d21,
                 tag_phase_shift_rad,
             },
+            full_wave: None,
         })
+    }
+
+    /// Ours: the model of a pair's pattern set with `Δh` from its full-wave embedded patterns
+    /// ([`full_wave_delta_h`]) instead of Eq. 5.7; the coupling constants are unused (zero
+    /// strength).
+    pub fn full_wave_from_pattern_set(set: &PatternSet) -> Result<Self, ModelError> {
+        let mut m = Self::from_pattern_set(set, 0.0, PI)?;
+        let terms = set.pair.as_ref().ok_or(ModelError::NotAPair)?;
+        let mut v = Vec::with_capacity(m.n_azimuth() * m.n_elevation());
+        for a in 0..m.n_azimuth() {
+            for e in 0..m.n_elevation() {
+                let (az, el) = (m.azimuth.at(a as u32), m.elevation.at(e as u32));
+                v.push(
+                    full_wave_delta_h(terms, a, e, az, el)
+                        .unwrap_or(Complex64::new(f64::NAN, f64::NAN)),
+                );
+            }
+        }
+        m.full_wave = Some(v);
+        Ok(m)
+    }
+
+    /// True when `Δh` comes from the full-wave patterns (ours), not Eq. 5.7.
+    pub fn is_full_wave(&self) -> bool {
+        self.full_wave.is_some()
     }
 
     /// A model from plain gains (`[tag][a · n_e + e]`), for tests and other pattern sources.
@@ -381,6 +461,7 @@ impl PairModel {
             elevation,
             gain: gain.map(|g| g.into_iter().map(|v| v.max(MIN_GAIN)).collect()),
             coupling,
+            full_wave: None,
         })
     }
 
@@ -419,6 +500,15 @@ impl PairModel {
 
     /// Eq. 5.7 at grid cell `(a, e)`: `(Δh^dir, h₁^ref, h₂^ref)`.
     pub fn terms(&self, a: usize, e: usize) -> CellTerms {
+        if let Some(fw) = &self.full_wave {
+            let zero = Complex64::new(0.0, 0.0);
+            return CellTerms {
+                delta_h_dir: fw[a * self.n_elevation() + e],
+                h1: zero,
+                h2: zero,
+                cos_cos: self.cos_cos(a, e),
+            };
+        }
         let (g1, g2) = self.gains(a, e);
         let s = self.spacing_wavelengths();
         let cc = self.cos_cos(a, e);
@@ -693,5 +783,62 @@ pub(crate) mod tests {
             Complex64::from_polar(0.7, -1.0),
             1e-12
         ));
+    }
+
+    /// Ours: with the tags far apart (1.5 m, NEC2), the full-wave `Δh` is Eq. 5.7's
+    /// `Δh^dir = (g₁/g₂)² e^{−J 4π D cos α cos β / λ}`: the same convention and the same path
+    /// difference, the coupling gone.
+    #[test]
+    fn full_wave_delta_h_far_apart_is_eq_5_7s_delta_h_dir() {
+        use crate::antenna::deck::AngleSteps;
+        use crate::antenna::geometry::{MeanderDipole, TagModel, TagPair};
+        use crate::antenna::pattern::{compute, Geometry, PatternGrid, PatternSpec};
+        let nec = crate::antenna::run::Nec2c::default();
+        if let Err(e) = nec.version() {
+            eprintln!("skipped: {e}");
+            return;
+        }
+        let spacing = 1.5;
+        let spec = PatternSpec {
+            geometry: Geometry::Pair {
+                pair: TagPair {
+                    tag: TagModel::MeanderDipole(MeanderDipole::e51_like()),
+                    spacing_m: spacing,
+                },
+            },
+            frequency_hz: THESIS_FREQUENCY_HZ,
+            grid: PatternGrid {
+                azimuth: AngleSteps {
+                    start_deg: 0.0,
+                    step_deg: 30.0,
+                    count: 7,
+                },
+                elevation: AngleSteps {
+                    start_deg: 0.0,
+                    step_deg: 30.0,
+                    count: 3,
+                },
+            },
+        };
+        let set = compute(&spec, &nec).unwrap();
+        let m = PairModel::full_wave_from_pattern_set(&set).unwrap();
+        let thesis = PairModel::from_pattern_set(&set, 1.027, PI).unwrap();
+        assert!(m.is_full_wave() && !thesis.is_full_wave());
+        let mut worst: (f64, f64) = (0.0, 0.0);
+        for a in 0..7 {
+            for e in 0..3 {
+                if a == 3 && e == 0 {
+                    continue; // α = 90°, β = 0°: along the dipoles, a null
+                }
+                let (g1, g2) = thesis.gains(a, e);
+                let eq57 =
+                    delta_h_dir_eq_5_7(g1, g2, thesis.spacing_wavelengths(), thesis.cos_cos(a, e));
+                let fw = m.terms(a, e).delta_h_dir;
+                let r = fw / eq57;
+                worst.0 = worst.0.max((r.norm() - 1.0).abs());
+                worst.1 = worst.1.max(r.arg().abs());
+            }
+        }
+        assert!(worst.0 < 0.1 && worst.1 < 0.15, "{worst:?}");
     }
 }

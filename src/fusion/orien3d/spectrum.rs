@@ -41,6 +41,16 @@ pub fn orientation_spectrum_eq_5_6(model: &PairModel, fp: &Fingerprint) -> Vec<f
     for a in 0..na {
         for e in 0..ne {
             let t = model.terms(a, e);
+            if model.is_full_wave() {
+                // Ours: Δh from the full-wave patterns has no Eq. 5.10 rule for the reader's
+                // π ambiguity; the nearer of the two readings is taken.
+                let p = [0, 1]
+                    .map(|k| (t.delta_h_dir / fp.delta_h(k) - 1.0).norm())
+                    .into_iter()
+                    .fold(f64::INFINITY, f64::min);
+                out.push(p);
+                continue;
+            }
             let dref = (1.0 + t.h1) / (1.0 + t.h2);
             let m = measured_delta_h(fp, &t);
             out.push((t.delta_h_dir * dref / m - 1.0).norm());
