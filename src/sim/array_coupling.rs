@@ -325,7 +325,8 @@ impl ArrayCoupling {
             Some(v[0] * e[0] + v[1] * e[1] + v[2] * e[2])
         };
         let (fa, fp) = (project(&t.alone)?, project(&t.in_pair)?);
-        if !(fa.norm() > 1e-6 * t.alone_max) {
+        let n = fa.norm();
+        if n.is_nan() || n <= 1e-6 * t.alone_max {
             return None;
         }
         let r = (fp * fp * t.pair_port) / (fa * fa * t.alone_port);
