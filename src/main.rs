@@ -7,8 +7,8 @@ use std::process::ExitCode;
 use anyhow::Context;
 use clap::{Parser, Subcommand};
 use tagsight::cli::{
-    calibrate, check_config, decode, emulate, eval, experiment, import, inventory, locate, pattern,
-    record, replay, run as daemon, simulate, subscribe, train,
+    calibrate, check_config, decode, emulate, eval, experiment, import, inventory, label, locate,
+    pattern, record, replay, run as daemon, simulate, subscribe, train,
 };
 use tracing_subscriber::EnvFilter;
 
@@ -67,6 +67,10 @@ enum Command {
     /// Import a reads log (`import reads-csv READS.csv [--poses POSES.csv] --out SESSION`) as a
     /// session directory whose reader.pcap is a genuine LLRP conversation.
     Import(import::ImportArgs),
+    /// Label a session's video frames: `label orien3d SESSION --config FILE [--out FILE]`
+    /// writes the antenna's azimuth and elevation seen from an orien3d task's two-tag array,
+    /// from the checkerboard on the array's face (thesis Sec. 5.6, Eq. 5.29-5.30), as CSV.
+    Label(label::LabelArgs),
 }
 
 impl Command {
@@ -77,6 +81,9 @@ impl Command {
             Command::Replay(a) => a.config.as_deref(),
             Command::Eval(a) => Some(&a.config),
             Command::Locate(a) => a.config.as_deref(),
+            Command::Label(a) => match &a.target {
+                label::LabelTarget::Orien3d(a) => Some(&a.config),
+            },
             _ => None,
         }
     }
@@ -124,6 +131,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Train(args) => train::run(&args)?,
         Command::Locate(args) => locate::run(&args)?,
         Command::Import(args) => import::run(&args)?,
+        Command::Label(args) => label::run(&args)?,
     }
     Ok(())
 }

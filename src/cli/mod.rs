@@ -18,6 +18,8 @@
 //! - [`pattern`]: a dipole's or a tag pair's radiation patterns and mutual terms from NEC2,
 //!   written as a pattern file.
 //! - [`train`]: the RF-Orien3D CNN pre-trained and fine-tuned, written as a weights file.
+//! - [`label`]: the camera's orientation labels of an orien3d task's two-tag array per video
+//!   frame (Sec. 5.6, Eq. 5.29-5.30), as CSV.
 //!
 //! Data goes to stdout, one record a line; logs and diagnostics go to stderr.
 
@@ -33,6 +35,7 @@ pub mod experiment;
 pub mod experiment_family;
 pub mod import;
 pub mod inventory;
+pub mod label;
 pub mod locate;
 pub mod output;
 pub mod pattern;
@@ -195,6 +198,22 @@ pub enum CliError {
     /// configuration error: exits with [`crate::config::EX_CONFIG`].
     #[error("{0}")]
     TlsOptions(String),
+    /// `tagsight label`: the configuration, its camera calibration file or the labels'
+    /// geometry are unusable (the message names the file and key). A configuration error:
+    /// exits with [`crate::config::EX_CONFIG`].
+    #[error("label: {0}")]
+    LabelConfig(String),
+    /// `tagsight label`: a session that cannot be labelled (the message names it and why).
+    #[error("label: {0}")]
+    Label(String),
+    /// An output file could not be written.
+    #[error("cannot write {}: {error}", path.display())]
+    Write {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        error: std::io::Error,
+    },
     /// A second SIGINT/SIGTERM arrived during the clean stop.
     #[error("interrupted again during the clean stop; exiting at once")]
     Interrupted,
@@ -205,9 +224,10 @@ impl CliError {
     /// configuration, 1 for everything else.
     pub fn exit_code(&self) -> u8 {
         match self {
-            CliError::Config(_) | CliError::Setup { .. } | CliError::TlsOptions(_) => {
-                crate::config::EX_CONFIG
-            }
+            CliError::Config(_)
+            | CliError::Setup { .. }
+            | CliError::TlsOptions(_)
+            | CliError::LabelConfig(_) => crate::config::EX_CONFIG,
             _ => 1,
         }
     }

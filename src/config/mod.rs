@@ -38,6 +38,7 @@ pub use reader::{
     ReaderFile, ReaderMode, ReaderSettings, ReaderTls, ReaderTlsFile, Region, SearchMode,
     TlsTrustFile,
 };
+pub use task::{AntennaSide, Orien3dLabelFile};
 pub use task::{
     CalibrationFile, EpcPrefix, FocusCalibration, FocusParams, MvoCalibration, MvoParams,
     MvoPoseSource, MvoSelection, Orien3dCalibration, Orien3dParams, Task, TaskFile, TaskKind,

@@ -113,6 +113,12 @@ impl TaskKind {
                     "the tag phase shift and scaled modulation factor (Sec. 5.5; tagsight \
                      calibrate orien3d); absent: the params' values",
                 ),
+                (
+                    "camera",
+                    false,
+                    "camera intrinsics (tagsight calibrate camera) for the camera's orientation \
+                     labels (Sec. 5.6, tagsight label orien3d); the task itself needs no camera",
+                ),
             ],
         }
     }
@@ -150,7 +156,8 @@ pub struct TaskFile {
 #[derive(Debug, Clone, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct CalibrationFile {
-    /// `camera`: camera intrinsics (focus: required; mvo: optional, for visual odometry).
+    /// `camera`: camera intrinsics (focus: required; mvo: optional, for visual odometry;
+    /// orien3d: optional, for `tagsight label orien3d`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub camera: Option<PathBuf>,
     /// `belt_plane`: camera pose relative to the belt plane (focus: required).
@@ -477,6 +484,62 @@ pub struct Orien3dParamsFile {
     /// `window_s`: reads of one array combined into one fingerprint, seconds, > 0 and <= 60
     /// (default 1: assumed).
     pub window_s: f64,
+    /// `label`: how the camera sees the array, for `tagsight label orien3d` (Sec. 5.6,
+    /// Eq. 5.29-5.30); the task itself does not use it.
+    pub label: Orien3dLabelFile,
+}
+
+/// `params.label` of an `orien3d` task as written: the checkerboard in front of the array, the
+/// array's place behind it and the antenna's place from the camera (thesis Sec. 5.6).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Orien3dLabelFile {
+    /// `board`: the checkerboard's inner corners `[along the array's x, along its y]`, each
+    /// 2..=100 (default `[7, 5]`: the 8 x 6 squares of the simulated orien3d scene, assumed).
+    /// The board's squares run along the array's axes, the board centred on them.
+    pub board: [u32; 2],
+    /// `square_m`: the side of one square, metres, > 0 and <= 1 (default 0.029, the 2.9 cm of
+    /// Sec. 4.7.1).
+    pub square_m: f64,
+    /// `antenna_in_camera_m`: ΔX of Eq. 5.29, the antenna's radome centre from the camera's
+    /// optical centre along the camera's axes (x right, y down, z forward in the image),
+    /// metres, each within ±5 (measured by tape). No default: labelling refuses without it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub antenna_in_camera_m: Option<[f64; 3]>,
+    /// `array_in_board_m`: the array's centre (midway between the two tags) from the board's
+    /// centre, along the array's axes (x from the first tag to the second, y along the
+    /// dipoles, z out of the board towards the camera), metres, each within ±1 (default
+    /// `[0, 0, 0]`: Sec. 5.6's array centred behind the board, its tags on corner points).
+    pub array_in_board_m: [f64; 3],
+    /// `antenna_side`: `"+y"` or `"-y"`, the side of the array's x-z plane the antenna is on
+    /// (default `"+y"`: the thesis' α of 0..180 deg). A checkerboard of an even number of
+    /// squares both ways looks the same turned by 180 deg about its normal, which turns α
+    /// into 180 - α; the labels take the turn that puts the antenna on this side, the same
+    /// through each run of frames (Sec. 5.6 leaves it to the board's printed order).
+    pub antenna_side: AntennaSide,
+}
+
+/// Which side of the array's x-z plane the antenna is on ([`Orien3dLabelFile::antenna_side`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum AntennaSide {
+    /// y > 0 in the array frame.
+    #[serde(rename = "+y")]
+    PlusY,
+    /// y < 0 in the array frame.
+    #[serde(rename = "-y")]
+    MinusY,
+}
+
+impl Default for Orien3dLabelFile {
+    fn default() -> Self {
+        Self {
+            board: [7, 5],
+            square_m: 0.029,
+            antenna_in_camera_m: None,
+            array_in_board_m: [0.0; 3],
+            antenna_side: AntennaSide::PlusY,
+        }
+    }
 }
 
 impl Default for Orien3dParamsFile {
@@ -488,6 +551,7 @@ impl Default for Orien3dParamsFile {
             tag_phase_shift_rad: std::f64::consts::PI,
             angle_step_deg: 4.0,
             window_s: 1.0,
+            label: Orien3dLabelFile::default(),
         }
     }
 }
@@ -507,6 +571,8 @@ pub struct Orien3dParams {
     pub angle_step_deg: f64,
     /// Fingerprint window, seconds.
     pub window_s: f64,
+    /// The camera labels' geometry (checked: every field in range).
+    pub label: Orien3dLabelFile,
 }
 
 /// A hex EPC prefix, lower case: selects every EPC whose hex starts with it.
@@ -583,6 +649,8 @@ pub struct Orien3dCalibration {
     pub orientation_model: Option<PathBuf>,
     /// The coupling calibration, if any.
     pub coupling: Option<PathBuf>,
+    /// Camera intrinsics, if given (only `tagsight label orien3d` reads them).
+    pub camera: Option<PathBuf>,
 }
 
 /// What a task is, with its kind's parameters and calibration.
@@ -687,6 +755,7 @@ impl Task {
                     orientation_model: c.orientation_model.clone(),
                     patterns: c.patterns.clone(),
                     coupling: c.coupling.clone(),
+                    camera: c.camera.clone(),
                     ..CalibrationFile::default()
                 },
                 table(toml::Value::try_from(Orien3dParamsFile {
@@ -700,6 +769,7 @@ impl Task {
                     tag_phase_shift_rad: p.tag_phase_shift_rad,
                     angle_step_deg: p.angle_step_deg,
                     window_s: p.window_s,
+                    label: p.label.clone(),
                 })),
             ),
         };
@@ -1020,6 +1090,7 @@ fn validate_spec(
                     orientation_model: file("orientation_model"),
                     patterns: file("patterns"),
                     coupling: file("coupling"),
+                    camera: file("camera"),
                 },
             }
         }
@@ -1262,6 +1333,7 @@ fn validate_orien3d(
         " deg",
     );
     c.positive_f64(&format!("{pkey}.window_s"), p.window_s, 60.0, " s");
+    validate_orien3d_label(&p.label, &format!("{pkey}.label"), c);
     Orien3dParams {
         arrays,
         tag_spacing_m: p.tag_spacing_m,
@@ -1269,6 +1341,39 @@ fn validate_orien3d(
         tag_phase_shift_rad: p.tag_phase_shift_rad,
         angle_step_deg: p.angle_step_deg,
         window_s: p.window_s,
+        label: p.label.clone(),
+    }
+}
+
+fn validate_orien3d_label(l: &Orien3dLabelFile, lkey: &str, c: &mut Check) {
+    for (k, n) in l.board.iter().enumerate() {
+        if !(2..=100).contains(n) {
+            c.push(
+                format!("{lkey}.board[{k}]"),
+                format!("{n} inner corners: must be 2..=100"),
+            );
+        }
+    }
+    c.positive_f64(&format!("{lkey}.square_m"), l.square_m, 1.0, " m");
+    if let Some(d) = l.antenna_in_camera_m {
+        for (k, v) in d.iter().enumerate() {
+            c.range_f64(
+                &format!("{lkey}.antenna_in_camera_m[{k}]"),
+                *v,
+                -5.0,
+                5.0,
+                " m",
+            );
+        }
+    }
+    for (k, v) in l.array_in_board_m.iter().enumerate() {
+        c.range_f64(
+            &format!("{lkey}.array_in_board_m[{k}]"),
+            *v,
+            -1.0,
+            1.0,
+            " m",
+        );
     }
 }
 

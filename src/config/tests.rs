@@ -936,7 +936,7 @@ fn the_shipped_gantry_file_documents_every_key() {
         "[reader]\naddress = \"x\"\nantennas = [1, 2]\npower_dbm = 31.0\nantenna_power_dbm = {{ 2 = 20.0 }}\nexpected_region = \"etsi\"\nhop_table_id = 2\n{}[camera]\n\
          [[tasks]]\nkind = \"reads\"\nepcs = [\"ab\"]\n\
          [[tasks]]\nkind = \"mvo\"\ncalibration = {{ camera = \"cal/camera.yaml\", antennas = \"cal/antennas.toml\", phase_offsets = \"cal/phase.toml\" }}\nparams = {{ scale_min = 0.2, scale_max = 1.5 }}\n\
-         [[tasks]]\nkind = \"orien3d\"\ncalibration = {{ orientation_model = \"cal/cnn.onnx\", patterns = \"cal/pair.patterns.json\", coupling = \"cal/pair.coupling.toml\" }}\nparams = {{ arrays = [[\"0a0b\", \"0a0c\"]] }}\n\
+         [[tasks]]\nkind = \"orien3d\"\ncalibration = {{ orientation_model = \"cal/cnn.onnx\", patterns = \"cal/pair.patterns.json\", coupling = \"cal/pair.coupling.toml\", camera = \"cal/camera.yaml\" }}\nparams = {{ arrays = [[\"0a0b\", \"0a0c\"]], label = {{ antenna_in_camera_m = [0.0, 0.18, 0.04] }} }}\n\
          [[tasks]]\nkind = \"focus\"\n{FOCUS_CAL}",
         super::tests_tls::TLS_SECTION
 

@@ -27,6 +27,7 @@ pub mod calibrate;
 pub mod edges;
 pub mod foreground;
 pub mod metrics;
+pub mod orien3d_label;
 pub mod plane;
 pub mod proposals;
 pub mod vo;
