@@ -113,6 +113,12 @@ impl TaskKind {
                     "the tag phase shift and scaled modulation factor (Sec. 5.5; tagsight \
                      calibrate orien3d); absent: the params' values",
                 ),
+                (
+                    "camera",
+                    false,
+                    "camera intrinsics (tagsight calibrate camera) for the camera's orientation \
+                     labels (Sec. 5.6, tagsight label orien3d); the task itself needs no camera",
+                ),
             ],
         }
     }
@@ -150,7 +156,8 @@ pub struct TaskFile {
 #[derive(Debug, Clone, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct CalibrationFile {
-    /// `camera`: camera intrinsics (focus: required; mvo: optional, for visual odometry).
+    /// `camera`: camera intrinsics (focus: required; mvo: optional, for visual odometry;
+    /// orien3d: optional, for `tagsight label orien3d`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub camera: Option<PathBuf>,
     /// `belt_plane`: camera pose relative to the belt plane (focus: required).
@@ -481,6 +488,62 @@ pub struct Orien3dParamsFile {
     /// 5.7, default) or `"full-wave"` (ours: the pattern file's full-wave embedded patterns,
     /// [`crate::fusion::orien3d::model::full_wave_delta_h`]).
     pub model: Orien3dModel,
+    /// `label`: how the camera sees the array, for `tagsight label orien3d` (Sec. 5.6,
+    /// Eq. 5.29-5.30); the task itself does not use it.
+    pub label: Orien3dLabelFile,
+}
+
+/// `params.label` of an `orien3d` task as written: the checkerboard in front of the array, the
+/// array's place behind it and the antenna's place from the camera (thesis Sec. 5.6).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Orien3dLabelFile {
+    /// `board`: the checkerboard's inner corners `[along the array's x, along its y]`, each
+    /// 2..=100 (default `[7, 5]`: the 8 x 6 squares of the simulated orien3d scene, assumed).
+    /// The board's squares run along the array's axes, the board centred on them.
+    pub board: [u32; 2],
+    /// `square_m`: the side of one square, metres, > 0 and <= 1 (default 0.029, the 2.9 cm of
+    /// Sec. 4.7.1).
+    pub square_m: f64,
+    /// `antenna_in_camera_m`: ΔX of Eq. 5.29, the antenna's radome centre from the camera's
+    /// optical centre along the camera's axes (x right, y down, z forward in the image),
+    /// metres, each within ±5 (measured by tape). No default: labelling refuses without it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub antenna_in_camera_m: Option<[f64; 3]>,
+    /// `array_in_board_m`: the array's centre (midway between the two tags) from the board's
+    /// centre, along the array's axes (x from the first tag to the second, y along the
+    /// dipoles, z out of the board towards the camera), metres, each within ±1 (default
+    /// `[0, 0, 0]`: Sec. 5.6's array centred behind the board, its tags on corner points).
+    pub array_in_board_m: [f64; 3],
+    /// `antenna_side`: `"+y"` or `"-y"`, the side of the array's x-z plane the antenna is on
+    /// (default `"+y"`: the thesis' α of 0..180 deg). A checkerboard of an even number of
+    /// squares both ways looks the same turned by 180 deg about its normal, which turns α
+    /// into 180 - α; the labels take the turn that puts the antenna on this side, the same
+    /// through each run of frames (Sec. 5.6 leaves it to the board's printed order).
+    pub antenna_side: AntennaSide,
+}
+
+/// Which side of the array's x-z plane the antenna is on ([`Orien3dLabelFile::antenna_side`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum AntennaSide {
+    /// y > 0 in the array frame.
+    #[serde(rename = "+y")]
+    PlusY,
+    /// y < 0 in the array frame.
+    #[serde(rename = "-y")]
+    MinusY,
+}
+
+impl Default for Orien3dLabelFile {
+    fn default() -> Self {
+        Self {
+            board: [7, 5],
+            square_m: 0.029,
+            antenna_in_camera_m: None,
+            array_in_board_m: [0.0; 3],
+            antenna_side: AntennaSide::PlusY,
+        }
+    }
 }
 
 /// The pair model of an orien3d task.
@@ -504,6 +567,7 @@ impl Default for Orien3dParamsFile {
             angle_step_deg: 4.0,
             window_s: 1.0,
             model: Orien3dModel::Thesis,
+            label: Orien3dLabelFile::default(),
         }
     }
 }
@@ -525,6 +589,8 @@ pub struct Orien3dParams {
     pub window_s: f64,
     /// The pair model.
     pub model: Orien3dModel,
+    /// The camera labels' geometry (checked: every field in range).
+    pub label: Orien3dLabelFile,
 }
 
 /// A hex EPC prefix, lower case: selects every EPC whose hex starts with it.
@@ -601,6 +667,8 @@ pub struct Orien3dCalibration {
     pub orientation_model: Option<PathBuf>,
     /// The coupling calibration, if any.
     pub coupling: Option<PathBuf>,
+    /// Camera intrinsics, if given (only `tagsight label orien3d` reads them).
+    pub camera: Option<PathBuf>,
 }
 
 /// What a task is, with its kind's parameters and calibration.
@@ -705,6 +773,7 @@ impl Task {
                     orientation_model: c.orientation_model.clone(),
                     patterns: c.patterns.clone(),
                     coupling: c.coupling.clone(),
+                    camera: c.camera.clone(),
                     ..CalibrationFile::default()
                 },
                 table(toml::Value::try_from(Orien3dParamsFile {
@@ -719,6 +788,7 @@ impl Task {
                     angle_step_deg: p.angle_step_deg,
                     window_s: p.window_s,
                     model: p.model,
+                    label: p.label.clone(),
                 })),
             ),
         };
@@ -1039,6 +1109,7 @@ fn validate_spec(
                     orientation_model: file("orientation_model"),
                     patterns: file("patterns"),
                     coupling: file("coupling"),
+                    camera: file("camera"),
                 },
             }
         }
@@ -1281,6 +1352,7 @@ fn validate_orien3d(
         " deg",
     );
     c.positive_f64(&format!("{pkey}.window_s"), p.window_s, 60.0, " s");
+    validate_orien3d_label(&p.label, &format!("{pkey}.label"), c);
     Orien3dParams {
         arrays,
         tag_spacing_m: p.tag_spacing_m,
@@ -1289,6 +1361,39 @@ fn validate_orien3d(
         angle_step_deg: p.angle_step_deg,
         window_s: p.window_s,
         model: p.model,
+        label: p.label.clone(),
+    }
+}
+
+fn validate_orien3d_label(l: &Orien3dLabelFile, lkey: &str, c: &mut Check) {
+    for (k, n) in l.board.iter().enumerate() {
+        if !(2..=100).contains(n) {
+            c.push(
+                format!("{lkey}.board[{k}]"),
+                format!("{n} inner corners: must be 2..=100"),
+            );
+        }
+    }
+    c.positive_f64(&format!("{lkey}.square_m"), l.square_m, 1.0, " m");
+    if let Some(d) = l.antenna_in_camera_m {
+        for (k, v) in d.iter().enumerate() {
+            c.range_f64(
+                &format!("{lkey}.antenna_in_camera_m[{k}]"),
+                *v,
+                -5.0,
+                5.0,
+                " m",
+            );
+        }
+    }
+    for (k, v) in l.array_in_board_m.iter().enumerate() {
+        c.range_f64(
+            &format!("{lkey}.array_in_board_m[{k}]"),
+            *v,
+            -1.0,
+            1.0,
+            " m",
+        );
     }
 }
 
