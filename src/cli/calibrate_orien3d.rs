@@ -55,7 +55,7 @@ pub struct Orien3dCalibrateArgs {
 }
 
 /// Each array tag's reads on the task's antennas, `[tag 1, tag 2]` per array, in time order.
-fn array_samples(
+pub(crate) fn array_samples(
     session: &Session,
     arrays: &[[Epc; 2]],
     antennas: &[u16],

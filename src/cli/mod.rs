@@ -47,6 +47,7 @@ pub mod simulate;
 pub mod subscribe;
 pub mod tls_args;
 pub mod train;
+pub mod train_measured;
 
 use std::path::PathBuf;
 

@@ -32,6 +32,45 @@ pub struct SimulateArgs {
     /// Overwrite a simulated session already in DIR (a recorded one is never overwritten).
     #[arg(long)]
     pub force: bool,
+    /// Instead of a session, write a camera calibration session into DIR: checkerboard views
+    /// (`sim::install::CAMERA_BOARD`) held in front of the scene's camera as an installer
+    /// would (poses, blur and noise drawn from the seed), PNGs for `tagsight calibrate camera`.
+    #[arg(long)]
+    pub camera_views: bool,
+}
+
+/// Writes the scene's camera calibration views into `args.out` (see
+/// [`SimulateArgs::camera_views`]).
+fn write_camera_views(
+    scene: &crate::sim::scene::Scene,
+    args: &SimulateArgs,
+) -> Result<(), CliError> {
+    use opencv::core::Vector;
+    use opencv::imgcodecs;
+    let err = |e: String| CliError::Simulate(e);
+    std::fs::create_dir_all(&args.out).map_err(|e| err(format!("{}: {e}", args.out.display())))?;
+    let camera = scene.state_at(0.0).world_snapshot(scene).camera;
+    let views = crate::sim::install::camera_views(&camera, scene.noise.image_sigma_dn, scene.seed)
+        .map_err(|e| err(format!("rendering the calibration views: {e}")))?;
+    for (i, img) in views.iter().enumerate() {
+        let path = args.out.join(format!("view_{i:02}.png"));
+        let ok = imgcodecs::imwrite(&path, img, &Vector::new())
+            .map_err(|e| err(format!("{}: {e}", path.display())))?;
+        if !ok {
+            return Err(err(format!("{}: not written", path.display())));
+        }
+    }
+    let (cols, rows, square) = crate::sim::install::CAMERA_BOARD;
+    println!(
+        "{}",
+        serde_json::json!({
+            "dir": args.out.display().to_string(),
+            "views": views.len(),
+            "board": format!("{cols}x{rows}"),
+            "square_mm": square * 1000.0,
+        })
+    );
+    Ok(())
 }
 
 /// Refuses to write over a session already in `dir`: always over a recorded one (a capture
@@ -114,6 +153,9 @@ pub fn load_scene_and_overrides(
 pub async fn run(args: SimulateArgs) -> Result<(), CliError> {
     let (scene, label, overrides) = load_scene_and_overrides(&args)?;
     check_out_dir(&args.out, args.force)?;
+    if args.camera_views {
+        return write_camera_views(&scene, &args);
+    }
     let frames = (scene.duration_s * scene.camera.fps).ceil();
     eprintln!(
         "tagsight: simulating {label}: {:.1} s{}, {frames} frames of {}x{} at {} fps, into {}",

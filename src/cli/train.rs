@@ -94,6 +94,21 @@ pub struct Orien3dTrainArgs {
     /// The loss curve (PNG); default: next to --out with extension .loss.png.
     #[arg(long)]
     pub loss_png: Option<PathBuf>,
+    /// A recorded session whose window fingerprints, labelled by the camera, are the
+    /// fine-tuning samples (repeatable; with one --finetune-labels each, in order). Given,
+    /// they replace the stand-in world's fine-tuning samples (thesis Sec. 5.7.2: ~250 measured).
+    #[arg(long, value_name = "DIR")]
+    pub finetune_session: Vec<PathBuf>,
+    /// The labels of each --finetune-session (`tagsight label orien3d ... --out FILE`).
+    #[arg(long, value_name = "FILE")]
+    pub finetune_labels: Vec<PathBuf>,
+    /// The orien3d configuration that reads the fine-tuning sessions (arrays, antennas,
+    /// window, reader mode).
+    #[arg(long, value_name = "FILE", default_value = "config/orien3d.toml")]
+    pub finetune_config: PathBuf,
+    /// Keep every Nth measured sample (1: all).
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..))]
+    pub finetune_every: u64,
 }
 
 #[derive(Serialize)]
@@ -130,6 +145,8 @@ struct Summary {
     pretrain_s: f64,
     ms_per_pretrain_step: f64,
     finetune_samples: usize,
+    finetune_source: &'static str,
+    finetune_windows_without_label: usize,
     finetune_steps: usize,
     finetune_s: f64,
     simulated_holdout_pretrained: Errors,
@@ -197,9 +214,31 @@ fn run_orien3d(a: &Orien3dTrainArgs) -> anyhow::Result<()> {
         .filter_map(|_| world_sample(&world, &model, a.world_rho_max, noise, &mut hrng))
         .collect();
     let mut frng = ChaCha8Rng::seed_from_u64(a.seed.wrapping_add(2_000_003));
-    let finetune_set: Vec<Sample> = (0..a.finetune_samples)
-        .filter_map(|_| world_sample(&world, &model, a.world_rho_max, noise, &mut frng))
-        .collect();
+    let measured = super::train_measured::pairs(&a.finetune_session, &a.finetune_labels)?;
+    let mut measured_unlabelled = 0;
+    let finetune_set: Vec<Sample> = if measured.is_empty() {
+        (0..a.finetune_samples)
+            .filter_map(|_| world_sample(&world, &model, a.world_rho_max, noise, &mut frng))
+            .collect()
+    } else {
+        let mut v = Vec::new();
+        for (session, labels) in &measured {
+            let (s, u) = super::train_measured::measured_samples(
+                &a.finetune_config,
+                session,
+                labels,
+                &model,
+            )?;
+            v.extend(s);
+            measured_unlabelled += u;
+        }
+        let v: Vec<Sample> = v.into_iter().step_by(a.finetune_every as usize).collect();
+        anyhow::ensure!(
+            !v.is_empty(),
+            "no labelled window in the fine-tuning sessions ({measured_unlabelled} windows without a camera label)"
+        );
+        v
+    };
 
     // Pre-training.
     let settings = FitSettings {
@@ -305,6 +344,12 @@ fn run_orien3d(a: &Orien3dTrainArgs) -> anyhow::Result<()> {
         pretrain_s,
         ms_per_pretrain_step: 1e3 * pretrain_s / pre_losses.len().max(1) as f64,
         finetune_samples: finetune_set.len(),
+        finetune_source: if measured.is_empty() {
+            "stand-in world (--world-patterns)"
+        } else {
+            "camera-labelled sessions (--finetune-session)"
+        },
+        finetune_windows_without_label: measured_unlabelled,
         finetune_steps: ft_losses.len(),
         finetune_s,
         simulated_holdout_pretrained: sim_pre,
