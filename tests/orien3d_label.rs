@@ -9,10 +9,7 @@
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-use opencv::core::Vector as CvVector;
-use opencv::imgcodecs;
 
-use tagsight::sim::scene::Scene;
 use tagsight::sim::truth::Truth;
 
 const BIN: &str = env!("CARGO_BIN_EXE_tagsight");
@@ -30,19 +27,19 @@ fn ok(out: &std::process::Output) {
     );
 }
 
-/// The camera's intrinsics by `tagsight calibrate camera` over checkerboard views rendered
-/// with the orien3d scene's camera (sim::install::camera_views: hand-held poses, blur, noise).
+/// The camera's intrinsics by `tagsight calibrate camera` over the checkerboard views that
+/// `tagsight simulate orien3d --camera-views` renders with the scene's camera (hand-held
+/// poses, blur, noise: `sim::install::camera_views`).
 fn calibrate_camera(dir: &Path) -> PathBuf {
-    let scene = Scene::shipped("orien3d").unwrap();
-    let camera = scene.state_at(0.0).world_snapshot(&scene).camera;
     let views = dir.join("views");
-    std::fs::create_dir_all(&views).unwrap();
-    let images =
-        tagsight::sim::install::camera_views(&camera, scene.noise.image_sigma_dn, 7).unwrap();
-    for (i, img) in images.iter().enumerate() {
-        let path = views.join(format!("view_{i:02}.png"));
-        assert!(imgcodecs::imwrite(path.to_str().unwrap(), img, &CvVector::new()).unwrap());
-    }
+    let r = Command::new(BIN)
+        .args(["simulate", "orien3d", "--camera-views", "--out"])
+        .arg(&views)
+        .output()
+        .unwrap();
+    ok(&r);
+    let v: serde_json::Value = serde_json::from_slice(&r.stdout).unwrap();
+    assert!(v["views"].as_u64().unwrap() >= 10, "{v}");
     let (cols, rows, square) = tagsight::sim::install::CAMERA_BOARD;
     let out = dir.join("camera.toml");
     let r = Command::new(BIN)
@@ -172,6 +169,40 @@ fn labels_of_a_simulated_session_match_its_truth() {
     assert!(fraction > 0.5, "labelled {fraction}");
     assert!(a50 < 2.0 && a90 < 5.0, "alpha {a50} {a90}");
     assert!(b50 < 2.0 && b90 < 5.0, "beta {b50} {b90}");
+
+    // The labelled session fine-tunes the CNN (tiny budget): its windows are the samples.
+    let weights = tmp.path().join("cnn.weights");
+    let out = Command::new(BIN)
+        .args([
+            "train",
+            "orien3d",
+            "--pretrain-samples",
+            "128",
+            "--finetune-epochs",
+            "2",
+        ])
+        .args(["--holdout", "8", "--patterns"])
+        .arg(repo("config/orien3d/e51_pair_4cm.patterns.json"))
+        .arg("--world-patterns")
+        .arg(repo("config/orien3d/world_e51_long5.patterns.json"))
+        .arg("--finetune-session")
+        .arg(&session)
+        .arg("--finetune-labels")
+        .arg(&labels)
+        .arg("--finetune-config")
+        .arg(&config)
+        .arg("--out")
+        .arg(&weights)
+        .output()
+        .unwrap();
+    ok(&out);
+    let t: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(
+        t["finetune_source"], "camera-labelled sessions (--finetune-session)",
+        "{t}"
+    );
+    assert!(t["finetune_samples"].as_u64().unwrap() >= 2, "{t}");
+    assert!(weights.is_file());
 }
 
 #[test]
