@@ -9,7 +9,6 @@
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-
 use tagsight::sim::truth::Truth;
 
 const BIN: &str = env!("CARGO_BIN_EXE_tagsight");
