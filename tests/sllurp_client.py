@@ -17,7 +17,7 @@ Prints one JSON line on stdout:
   reads_with_doppler  how many carry ImpinjRFDopplerFrequency
   epcs                distinct EPCs (hex, lower case)
   states              the sllurp client states it went through, by name, in order
-  disconnected        whether sllurp's disconnect completed (its thread ended within 20 s:
+  disconnected        whether sllurp's disconnect completed (its thread ended within 60 s:
                       on a loaded machine its own decode of the reports queued ahead of the
                       responses is slow)
   errors              sllurp log records at ERROR level or above ("level: message")
@@ -95,7 +95,7 @@ def main():
     if inventorying.wait(10):
         time.sleep(args.seconds)
     client.disconnect()
-    client.join(20)
+    client.join(60)
     disconnected = not client.is_alive()
     if not disconnected:
         client.hard_disconnect()
