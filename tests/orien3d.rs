@@ -325,6 +325,11 @@ fn an_orien3d_task_without_a_fitting_pattern_file_exits_78() {
     let orien = dir.path().join("orien3d");
     std::fs::create_dir_all(&orien).unwrap();
     std::fs::copy(repo(PATTERNS), orien.join("e51_pair_4cm.patterns.json")).unwrap();
+    std::fs::copy(
+        repo("config/orien3d/cnn.weights"),
+        orien.join("cnn.weights"),
+    )
+    .unwrap();
     let path = dir.path().join("orien3d.toml");
     let check = |text: &str| {
         std::fs::write(&path, text).unwrap();
@@ -389,6 +394,11 @@ fn calibrate_orien3d_writes_a_coupling_file_the_task_loads() {
     let orien = dir.path().join("orien3d");
     std::fs::create_dir_all(&orien).unwrap();
     std::fs::copy(repo(PATTERNS), orien.join("e51_pair_4cm.patterns.json")).unwrap();
+    std::fs::copy(
+        repo("config/orien3d/cnn.weights"),
+        orien.join("cnn.weights"),
+    )
+    .unwrap();
     let coupling = orien.join("coupling.toml");
     let out = Command::new(BIN)
         .args(["calibrate", "orien3d", "--example", "--apart"])

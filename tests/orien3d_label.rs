@@ -60,10 +60,16 @@ fn calibrate_camera(dir: &Path) -> PathBuf {
 fn write_config(dir: &Path, camera: Option<&Path>, offset: bool) -> PathBuf {
     let base = std::fs::read_to_string(repo("config/orien3d.toml")).unwrap();
     let patterns = repo("config/orien3d/e51_pair_4cm.patterns.json");
-    let mut text = base.replace(
-        "patterns = \"orien3d/e51_pair_4cm.patterns.json\"",
-        &format!("patterns = {:?}", patterns.display().to_string()),
-    );
+    let weights = repo("config/orien3d/cnn.weights");
+    let mut text = base
+        .replace(
+            "patterns = \"orien3d/e51_pair_4cm.patterns.json\"",
+            &format!("patterns = {:?}", patterns.display().to_string()),
+        )
+        .replace(
+            "orientation_model = \"orien3d/cnn.weights\"",
+            &format!("orientation_model = {:?}", weights.display().to_string()),
+        );
     if let Some(c) = camera {
         text = text.replace(
             "[tasks.calibration]\n",
