@@ -241,9 +241,23 @@ fn the_reported_phase_in_the_models_convention_is_the_sign_reversed_channel_mod_
     }
 }
 
-fn simulate_orien3d(dir: &Path, seconds: &str) {
+/// The shipped config's pattern and weights files, copied into `orien` (a config's
+/// `orien3d/` directory).
+fn copy_model_files(orien: &Path) {
+    std::fs::create_dir_all(orien).unwrap();
+    std::fs::copy(repo(PATTERNS), orien.join("e51_pair_4cm.patterns.json")).unwrap();
+    std::fs::copy(
+        repo("config/orien3d/cnn.weights"),
+        orien.join("cnn.weights"),
+    )
+    .unwrap();
+}
+
+fn simulate_orien3d(dir: &Path, seconds: &str, set: &[&str]) {
     let out = Command::new(BIN)
-        .args(["simulate", "orien3d", "--duration", seconds, "--out"])
+        .args(["simulate", "orien3d", "--duration", seconds])
+        .args(set.iter().flat_map(|kv| ["--set", kv]))
+        .arg("--out")
         .arg(dir)
         .output()
         .unwrap();
@@ -260,7 +274,7 @@ fn simulate_orien3d(dir: &Path, seconds: &str) {
 fn eval_of_an_orien3d_session_scores_the_published_orientations() {
     let dir = tempfile::tempdir().unwrap();
     let session = dir.path().join("s");
-    simulate_orien3d(&session, "3");
+    simulate_orien3d(&session, "3", &[]);
     let out_dir = dir.path().join("eval");
     let out = Command::new(BIN)
         .arg("eval")
@@ -323,13 +337,7 @@ fn an_orien3d_task_without_a_fitting_pattern_file_exits_78() {
     let dir = tempfile::tempdir().unwrap();
     let cfg_text = std::fs::read_to_string(repo("config/orien3d.toml")).unwrap();
     let orien = dir.path().join("orien3d");
-    std::fs::create_dir_all(&orien).unwrap();
-    std::fs::copy(repo(PATTERNS), orien.join("e51_pair_4cm.patterns.json")).unwrap();
-    std::fs::copy(
-        repo("config/orien3d/cnn.weights"),
-        orien.join("cnn.weights"),
-    )
-    .unwrap();
+    copy_model_files(&orien);
     let path = dir.path().join("orien3d.toml");
     let check = |text: &str| {
         std::fs::write(&path, text).unwrap();
@@ -379,26 +387,10 @@ fn an_orien3d_task_without_a_fitting_pattern_file_exits_78() {
 fn calibrate_orien3d_writes_a_coupling_file_the_task_loads() {
     let dir = tempfile::tempdir().unwrap();
     let (apart, together) = (dir.path().join("apart"), dir.path().join("together"));
-    let out = Command::new(BIN)
-        .args(["simulate", "orien3d", "--duration", "4"])
-        .args(["--set", "objects[0].array.coupled=false", "--out"])
-        .arg(&apart)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    simulate_orien3d(&together, "4");
+    simulate_orien3d(&apart, "4", &["objects[0].array.coupled=false"]);
+    simulate_orien3d(&together, "4", &[]);
     let orien = dir.path().join("orien3d");
-    std::fs::create_dir_all(&orien).unwrap();
-    std::fs::copy(repo(PATTERNS), orien.join("e51_pair_4cm.patterns.json")).unwrap();
-    std::fs::copy(
-        repo("config/orien3d/cnn.weights"),
-        orien.join("cnn.weights"),
-    )
-    .unwrap();
+    copy_model_files(&orien);
     let coupling = orien.join("coupling.toml");
     let out = Command::new(BIN)
         .args(["calibrate", "orien3d", "--example", "--apart"])

@@ -104,8 +104,8 @@ pub fn nearest_label(labels: &[CameraLabel], utc_ns: i64) -> Option<CameraLabel>
         .into_iter()
         .flatten()
         .filter_map(|j| labels.get(j))
-        .min_by_key(|l| (l.utc_ns - utc_ns).unsigned_abs())
-        .filter(|l| (l.utc_ns - utc_ns).abs() <= MAX_LABEL_GAP_NS)
+        .min_by_key(|l| l.utc_ns.abs_diff(utc_ns))
+        .filter(|l| l.utc_ns.abs_diff(utc_ns) <= MAX_LABEL_GAP_NS.unsigned_abs())
         .copied()
 }
 

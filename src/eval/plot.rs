@@ -194,39 +194,62 @@ pub fn roc_png_titled(path: &Path, title: &str, curves: &[(&str, &Roc)]) -> Resu
 /// # Errors
 /// [`PlotError`]: no font, or drawing/writing failed.
 pub fn error_cdf_png(path: &Path, series: &[(&str, &[f64])]) -> Result<(), PlotError> {
+    let labelled: Vec<(String, &[f64])> = series
+        .iter()
+        .map(|(name, errors)| {
+            let label = if cdf(errors).is_empty() {
+                format!("{name} (no positive trial)")
+            } else {
+                format!("{name} ({} trials)", errors.len())
+            };
+            (label, *errors)
+        })
+        .collect();
+    cdf_png(
+        path,
+        "ROI tag localisation (CDF of Error_P)",
+        "Localisation error (1 - fraction of outputs with IoU >= 0.5)",
+        1.0,
+        &labelled,
+    )
+}
+
+/// One chart of step-function CDFs, one per labelled series, x from 0 to `x_max`.
+fn cdf_png(
+    path: &Path,
+    caption: &str,
+    x_desc: &str,
+    x_max: f64,
+    series: &[(String, &[f64])],
+) -> Result<(), PlotError> {
     ensure_font()?;
     let e = draw_err(path);
     let s = |x: &dyn std::fmt::Display| x.to_string();
     let root = BitMapBackend::new(path, SIZE).into_drawing_area();
     root.fill(&WHITE).map_err(|x| e(s(&x)))?;
     let mut chart = ChartBuilder::on(&root)
-        .caption("ROI tag localisation (CDF of Error_P)", (FAMILY, 24))
+        .caption(caption, (FAMILY, 24))
         .margin(20)
         .x_label_area_size(50)
         .y_label_area_size(60)
-        .build_cartesian_2d(0f64..1f64, 0f64..1.02f64)
+        .build_cartesian_2d(0f64..x_max, 0f64..1.02f64)
         .map_err(|x| e(s(&x)))?;
     chart
         .configure_mesh()
-        .x_desc("Localisation error (1 - fraction of outputs with IoU >= 0.5)")
+        .x_desc(x_desc)
         .y_desc("CDF")
         .label_style((FAMILY, 16))
         .axis_desc_style((FAMILY, 18))
         .light_line_style(RGBColor(238, 238, 238))
         .draw()
         .map_err(|x| e(s(&x)))?;
-    for (i, (name, errors)) in series.iter().enumerate() {
+    for (i, (label, values)) in series.iter().enumerate() {
         let c = colour(i);
-        let steps = cdf(errors);
-        let label = if steps.is_empty() {
-            format!("{name} (no positive trial)")
-        } else {
-            format!("{name} ({} trials)", errors.len())
-        };
+        let steps = cdf(values);
         chart
             .draw_series(LineSeries::new(step_path(&steps), c.stroke_width(2)))
             .map_err(|x| e(s(&x)))?
-            .label(label)
+            .label(label.clone())
             .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 24, y)], c.stroke_width(2)));
     }
     chart
@@ -553,8 +576,6 @@ pub fn orientation_pngs(
     }
     root.present().map_err(|x| e(s(&x)))?;
 
-    let path = dir.join("orientation_error_cdf.png");
-    let e = draw_err(&path);
     let az: Vec<f64> = errors.iter().map(|x| x.azimuth_error_deg).collect();
     let el: Vec<f64> = errors.iter().map(|x| x.elevation_error_deg).collect();
     let x_max = az
@@ -563,42 +584,16 @@ pub fn orientation_pngs(
         .copied()
         .fold(10.0, f64::max)
         .min(180.0);
-    let root = BitMapBackend::new(&path, SIZE).into_drawing_area();
-    root.fill(&WHITE).map_err(|x| e(s(&x)))?;
-    let mut chart = ChartBuilder::on(&root)
-        .caption("RF-Orien3D orientation error (CDF)", (FAMILY, 24))
-        .margin(20)
-        .x_label_area_size(50)
-        .y_label_area_size(60)
-        .build_cartesian_2d(0f64..x_max, 0f64..1.02f64)
-        .map_err(|x| e(s(&x)))?;
-    chart
-        .configure_mesh()
-        .x_desc("error, degrees")
-        .y_desc("CDF")
-        .label_style((FAMILY, 16))
-        .axis_desc_style((FAMILY, 18))
-        .light_line_style(RGBColor(238, 238, 238))
-        .draw()
-        .map_err(|x| e(s(&x)))?;
-    for (i, (name, v)) in [("azimuth", &az), ("elevation", &el)].iter().enumerate() {
-        let c = colour(i);
-        let steps = cdf(v);
-        chart
-            .draw_series(LineSeries::new(step_path(&steps), c.stroke_width(2)))
-            .map_err(|x| e(s(&x)))?
-            .label(format!("{name} ({} samples)", v.len()))
-            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 24, y)], c.stroke_width(2)));
-    }
-    chart
-        .configure_series_labels()
-        .position(SeriesLabelPosition::LowerRight)
-        .label_font((FAMILY, 16))
-        .background_style(WHITE.mix(0.85))
-        .border_style(BLACK)
-        .draw()
-        .map_err(|x| e(s(&x)))?;
-    root.present().map_err(|x| e(s(&x)))
+    cdf_png(
+        &dir.join("orientation_error_cdf.png"),
+        "RF-Orien3D orientation error (CDF)",
+        "error, degrees",
+        x_max,
+        &[
+            (format!("azimuth ({} samples)", az.len()), &az),
+            (format!("elevation ({} samples)", el.len()), &el),
+        ],
+    )
 }
 
 #[cfg(test)]

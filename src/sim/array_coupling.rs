@@ -81,6 +81,8 @@ pub struct WorldPair {
     /// Tag 1 (at −D/2 on the array's x) and tag 2 (at +D/2, mirrored, as the thesis' "two
     /// mirror-symmetric tag elements", Sec. 5.4). Each chip is [`ChipImpedance::Ohms`].
     pub tags: [MeanderDipole; 2],
+    /// Each tag's chip impedance in its absorbing state, Ω (the `Ohms` of `tags`).
+    pub chips: [Complex64; 2],
     /// Centre-to-centre spacing D, m.
     pub spacing_m: f64,
     /// The one frequency the coupling is computed at, Hz.
@@ -130,15 +132,21 @@ pub fn world_pair(
         t.length_m *= draw(DIMENSION_SPREAD);
         t.width_m *= draw(DIMENSION_SPREAD);
         t.max_segment_m = WORLD_MAX_SEGMENT_M;
+        let chip = Complex64::new(
+            z_nominal.re * draw(CHIP_SPREAD),
+            -z_nominal.im * draw(CHIP_SPREAD),
+        );
         t.chip = ChipImpedance::Ohms {
-            resistance_ohm: z_nominal.re * draw(CHIP_SPREAD),
-            reactance_ohm: -z_nominal.im * draw(CHIP_SPREAD),
+            resistance_ohm: chip.re,
+            reactance_ohm: chip.im,
         };
-        t
+        (t, chip)
     };
-    let tags = [tag(), tag()];
+    let ((t1, c1), (t2, c2)) = (tag(), tag());
+    let (tags, chips) = ([t1, t2], [c1, c2]);
     Ok(WorldPair {
         tags,
+        chips,
         spacing_m,
         frequency_hz,
     })
@@ -171,19 +179,6 @@ fn alone_impedance(
         1,
     )?;
     Ok(out.solutions[0].inputs[0].impedance)
-}
-
-fn chip_of(t: &MeanderDipole) -> Complex64 {
-    match t.chip {
-        ChipImpedance::Ohms {
-            resistance_ohm,
-            reactance_ohm,
-        } => Complex64::new(resistance_ohm, reactance_ohm),
-        ChipImpedance::Short => Complex64::new(0.0, 0.0),
-        // Resolved by `world_pair`; a conjugate match here is treated as matched to itself
-        // by the caller's construction and never reaches this point.
-        ChipImpedance::ConjugateMatch => Complex64::new(0.0, 0.0),
-    }
 }
 
 /// Unit vectors θ̂, φ̂ at grid direction (azimuth α, elevation β), degrees (NEC's θ = 90° − β).
@@ -254,7 +249,7 @@ pub fn compute(pair: &WorldPair, nec: &Nec2c) -> Result<ArrayCoupling, PatternEr
         .translated(centres[0])
         .joined(&structures[1].translated(centres[1]));
     let (p1, p2) = (joined.ports[0], joined.ports[1]);
-    let chips = [chip_of(&pair.tags[0]), chip_of(&pair.tags[1])];
+    let chips = pair.chips;
     let deck = Deck {
         comments: vec![format!(
             "tagsight simulator: the world's tag pair, spacing {} m",

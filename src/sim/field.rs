@@ -253,11 +253,8 @@ fn budget(
     };
     let to_array = c.array_to_world.inverse();
     let pol = channel::direct_path_polarisation(a, &(-toward));
-    let pol_array = Vector3::from_fn(|i, _| {
-        let re = to_array * pol.map(|z| z.re);
-        let im = to_array * pol.map(|z| z.im);
-        num_complex::Complex64::new(re[i], im[i])
-    });
+    let (re, im) = (to_array * pol.map(|z| z.re), to_array * pol.map(|z| z.im));
+    let pol_array = Vector3::from_fn(|i, _| num_complex::Complex64::new(re[i], im[i]));
     let factor = c
         .array
         .channel_factor(c.index, &(to_array * toward), &pol_array)

@@ -239,7 +239,7 @@ impl RfWorld for SceneRf {
                 }
             })
             .collect::<Vec<_>>();
-        // Two-tag arrays: each tag couples with the other (thesis Eq. 5.2), unless the scene
+        // Two-tag arrays: each tag couples with the other (its array's NEC2 coupling), unless the scene
         // reads them apart (a non-coupling calibration recording, Sec. 5.5).
         for (arr, coupling) in state.arrays.iter().zip(&self.couplings) {
             let Some(coupling) = coupling.as_ref().filter(|_| arr.coupled) else {
